@@ -1,0 +1,38 @@
+# `make run`: a whole simulated mission on the embedded defaults.  `make test`: everything CI runs.
+# Both bootstrap .venv (created, or refreshed when pyproject.toml changes).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test venv apt firmware lint bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $@
+
+venv: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/swarm up
+
+apt:
+	bash scripts/ensure-apt.sh
+
+firmware: apt
+	$(MAKE) -C firmware all
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: $(STAMP) apt firmware
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/swarm bench
+
+clean:
+	rm -rf $(VENV) firmware/build .pytest_cache

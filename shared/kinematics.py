@@ -1,0 +1,185 @@
+"""Robot profiles and the kinematics of SPEC sections 1-3: point h, J(phi), wheels <-> (u, w).
+
+Pure functions on floats or numpy arrays; every number comes from a `RobotProfile`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """Every physical parameter of one kind of robot, SI units (defaults: the thesis robot)."""
+
+    name: str = "thesis-robot"
+    wheel_radius_m: float = 0.016
+    wheel_separation_m: float = 0.084
+    detector_offset_m: float = 0.07  # a: point h ahead of the axle midpoint
+    max_wheel_speed_radps: float = 43.0
+    pwm_max: int = 255
+    pwm_dead_zone: int = 20  # |PWM| below this does not turn the motor
+    encoder_counts_per_rev: int = 1206
+    body_radius_m: float = 0.06
+    detector_radius_m: float = 0.025
+    detector_pd: float = 0.9
+    detector_false_alarm_per_m: float = 0.05
+    range_min_m: float = 0.02
+    range_max_m: float = 4.0
+    range_cone_rad: float = math.radians(15.0)
+    range_mount_angles_rad: tuple[float, ...] = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+    range_noise_m: float = 0.003
+    range_dropout: float = 0.02
+    control_period_s: float = 0.1
+    # motor: normalized FOPDT G(s) = K e^(-L s) / (1 + T s)
+    motor_gain: float = 1.6116
+    motor_dead_time_s: float = 0.0837
+    motor_time_constant_s: float = 0.0453
+    # wheel PID, standard form, normalized units (% of max speed in, % of PWM out)
+    pid_kc: float = 0.31
+    pid_ti_s: float = 0.09
+    pid_td_s: float = 0.02
+    wheel_slip: float = 0.0  # fraction of wheel speed lost to slip (random, per wheel)
+    battery_full_v: float = 12.6
+    battery_empty_v: float = 9.9
+    battery_capacity_ah: float = 2.2
+    # position control (SPEC 3)
+    pos_kmax: float = 2.0
+    pos_k1: float = 10.0
+    # path following (SPEC 3)
+    path_gain: float = 12.0
+    path_vmax_mps: float = 0.2
+
+    @property
+    def max_wheel_linear_mps(self) -> float:
+        """Ground speed of one wheel at full motor speed (0.688 m/s by default)."""
+        return self.max_wheel_speed_radps * self.wheel_radius_m
+
+    @property
+    def detector_lead_m(self) -> float:
+        """How far the detector footprint's leading edge is ahead of the body's (SPEC 5)."""
+        return self.detector_offset_m + self.detector_radius_m - self.body_radius_m
+
+    @property
+    def stopping_time_s(self) -> float:
+        """Time from a detection to a stopped robot: one tick, the dead time and the time constant."""
+        return self.control_period_s + self.motor_dead_time_s + self.motor_time_constant_s
+
+    @property
+    def swath_m(self) -> float:
+        return 2.0 * self.detector_radius_m
+
+    def safe_sweep_speed_mps(self, margin: float = 0.8) -> float:
+        """Fastest speed at which the robot stops before its body reaches a just-detected point.
+
+        The detector leads the body by `detector_lead_m`; stopping takes `stopping_time_s`. A margin < 1 keeps
+        some of that lead in reserve. Never more than the path controller's vmax.
+        """
+        lead = self.detector_lead_m
+        if lead <= 0:
+            return 0.0
+        return min(self.path_vmax_mps, margin * lead / self.stopping_time_s)
+
+
+_PROFILE_FIELDS = {f.name: f for f in fields(RobotProfile)}
+
+
+def load_profile(name: str, overrides: dict[str, Any] | None = None) -> RobotProfile:
+    """The named profile shipped in shared/profiles, with optional overrides (unknown keys refused)."""
+    base = RobotProfile()
+    if name != base.name:
+        path = resources.files("shared").joinpath("profiles", f"{name}.toml")
+        if not path.is_file():
+            known = sorted(
+                p.name.removesuffix(".toml")
+                for p in resources.files("shared").joinpath("profiles").iterdir()
+                if p.name.endswith(".toml")
+            )
+            raise KeyError(f"unknown robot profile {name!r}; known: {', '.join(known)}")
+        data = tomllib.loads(path.read_text())
+        base = _apply(base, data, f"profile {name}")
+    if overrides:
+        base = _apply(base, overrides, "profile overrides")
+    return base
+
+
+def _apply(profile: RobotProfile, data: dict[str, Any], where: str) -> RobotProfile:
+    clean: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in _PROFILE_FIELDS:
+            raise KeyError(f"{where}: unknown key {key!r}")
+        current = getattr(profile, key)
+        if isinstance(current, tuple):
+            value = tuple(float(v) for v in value)
+        elif isinstance(current, bool) or isinstance(current, str):
+            value = type(current)(value)
+        elif isinstance(current, int):
+            if not isinstance(value, int):
+                raise TypeError(f"{where}: key {key!r} expects an integer, got {value!r}")
+        elif isinstance(current, float):
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise TypeError(f"{where}: key {key!r} expects a number, got {value!r}")
+            value = float(value)
+        clean[key] = value
+    return replace(profile, **clean)
+
+
+def point_h(x, y, phi, a: float):
+    """Point h, `a` metres ahead of the axle midpoint on the heading."""
+    return x + a * np.cos(phi), y + a * np.sin(phi)
+
+
+def jacobian(phi: float, a: float) -> np.ndarray:
+    """J(phi) with [hx', hy'] = J [u, w]."""
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -a * s], [s, a * c]])
+
+
+def jacobian_inv_apply(phi: float, a: float, vx: float, vy: float) -> tuple[float, float]:
+    """[u, w] = J(phi)^-1 [vx, vy], in closed form (det J = a)."""
+    c, s = math.cos(phi), math.sin(phi)
+    u = c * vx + s * vy
+    w = (-s * vx + c * vy) / a
+    return u, w
+
+
+def wheels_from_uw(u, w, profile: RobotProfile):
+    """(wR, wL) in rad/s from linear u (m/s) and angular w (rad/s)."""
+    half = profile.wheel_separation_m * w / 2.0
+    return (u + half) / profile.wheel_radius_m, (u - half) / profile.wheel_radius_m
+
+
+def uw_from_wheels(w_right, w_left, profile: RobotProfile):
+    """(u, w) from wheel speeds in rad/s."""
+    r = profile.wheel_radius_m
+    return r * (w_right + w_left) / 2.0, r * (w_right - w_left) / profile.wheel_separation_m
+
+
+def limit_wheels(u: float, w: float, profile: RobotProfile) -> tuple[float, float]:
+    """Scale u and w together so neither wheel exceeds its limit; the path's curvature u/w is kept."""
+    wr, wl = wheels_from_uw(u, w, profile)
+    peak = max(abs(wr), abs(wl))
+    lim = profile.max_wheel_speed_radps
+    if peak <= lim or peak == 0.0:
+        return u, w
+    k = lim / peak
+    return u * k, w * k
+
+
+def unicycle_step(x, y, phi, u, w, dt: float):
+    """Forward Euler of SPEC 3: phi first, then x, y with the new heading."""
+    phi = phi + dt * w
+    x = x + dt * u * np.cos(phi)
+    y = y + dt * u * np.sin(phi)
+    return x, y, phi
+
+
+def wrap_angle(a):
+    """Angle wrapped to [-pi, pi)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
