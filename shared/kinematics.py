@@ -46,9 +46,20 @@ class RobotProfile:
     pid_ti_s: float = 0.09
     pid_td_s: float = 0.02
     wheel_slip: float = 0.0  # fraction of wheel speed lost to slip (random, per wheel)
+    odometry_drift_per_m: float = 0.02  # odometry position uncertainty (1 sigma) per metre travelled
+    link_timeout_s: float = 0.5  # agent: no telemetry for this long = link lost, robot stopped
     battery_full_v: float = 12.6
     battery_empty_v: float = 9.9
     battery_capacity_ah: float = 2.2
+    # simulator (services/sim): what the firmware and the world do between two control ticks
+    pid_period_s: float = 0.01  # wheel PID sample time, divides control_period_s (see services/sim/physics.py)
+    sim_substeps: int = 10  # motor and body integration steps per control period
+    battery_idle_current_a: float = 0.25  # controller, sensors and radio
+    motor_current_a: float = 1.0  # one motor's current at full PWM
+    battery_resistance_ohm: float = 0.1  # internal resistance: the voltage sags under load
+    wheel_width_m: float = 0.008  # tyre width: a mine within half of it of a wheel's contact point is run over
+    contact_release_m: float = 0.005  # clearance that ends a contact event (hysteresis against re-counting)
+    detector_false_alarm_level: float = 0.5  # metal_level of a false alarm (0..1)
     # position control (SPEC 3)
     pos_kmax: float = 2.0
     pos_k1: float = 10.0

@@ -1,0 +1,299 @@
+"""The `swarm` command line (typer). Each command parses its options and calls a service's `run(...)`."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.bus import ZenohOptions
+from shared.scenario import ScenarioError, load_scenario
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, help="Demining Swarm: sweep a mine field with robots.")
+plan_app = typer.Typer(help="Plan paths on a scenario (SPEC section 4).", invoke_without_command=True)
+app.add_typer(plan_app, name="plan")
+
+Connect = Annotated[list[str] | None, typer.Option("--connect", "-e", help="Zenoh endpoint to connect to (repeatable)")]
+Listen = Annotated[list[str] | None, typer.Option("--listen", "-l", help="Zenoh endpoint to listen on (repeatable)")]
+Mode = Annotated[str | None, typer.Option("--mode", "-m", help="Zenoh mode: client, peer or router")]
+ZConfig = Annotated[Path | None, typer.Option("--zenoh-config", help="Zenoh JSON5 config file, applied first")]
+Cfg = Annotated[list[str] | None, typer.Option("--cfg", help="Zenoh config override KEY:VALUE (JSON5), repeatable")]
+Fleet = Annotated[str, typer.Option("--fleet", help="Key prefix of the fleet (two fleets can share a router)")]
+ScenarioOpt = Annotated[Path | None, typer.Option("--scenario", "-s", help="Scenario TOML (default: the thesis arena)")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout and nothing else there")]
+
+
+def _zopts(connect, listen, mode, zenoh_config, cfg, fleet) -> ZenohOptions:
+    return ZenohOptions(
+        connect=tuple(connect or ()), listen=tuple(listen or ()), mode=mode,
+        config_file=str(zenoh_config) if zenoh_config else None, cfg=tuple(cfg or ()), fleet=fleet,
+    )
+
+
+def _logging(quiet: bool = False) -> None:
+    level = os.environ.get("SWARM_LOG", "WARNING" if quiet else "INFO").upper()
+    logging.basicConfig(level=level, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def _scenario(path: Path | None):
+    try:
+        return load_scenario(path)
+    except ScenarioError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _fail(msg: str, code: int = 2):
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+@app.command()
+def router(connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+           cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """The embedded Zenoh router (router mode, multicast scouting off, tcp/127.0.0.1:7447 by default)."""
+    from services.router.service import run
+
+    _logging()
+    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet)))
+
+
+@app.command()
+def sim(scenario: ScenarioOpt = None, realtime: Annotated[bool, typer.Option(help="Keep the wall clock")] = False,
+        speed: Annotated[float, typer.Option(help="Real-time mode: simulated s per wall s")] = 1.0,
+        seed: Annotated[int, typer.Option(help="Seed of the sensors' noise and faults")] = 0,
+        robots: Annotated[int | None, typer.Option(help="Use N robots of (or added to) the scenario")] = None,
+        connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+        cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """The simulator: world, robot physics and sensors (lockstep by default)."""
+    from services.sim.service import SimOptions, run
+
+    _logging()
+    scn = _scenario(scenario)
+    if robots:
+        scn = scn.with_robots(robots)
+    opts = SimOptions(lockstep=not realtime, speed=speed, seed=seed)
+    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts))
+
+
+@app.command()
+def agent(robot: Annotated[str, typer.Option("--robot", "-r", help="Robot id in the scenario")],
+          scenario: ScenarioOpt = None,
+          robots: Annotated[int | None, typer.Option(help="Use N robots of (or added to) the scenario")] = None,
+          state_dir: Annotated[Path | None, typer.Option(help="Where the agent keeps its outbox")] = None,
+          link: Annotated[str | None, typer.Option(help="Override the scenario's link: sim, serial:PORT, ...")] = None,
+          connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+          cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """One robot's agent: odometry, planning, control, detections."""
+    from dataclasses import replace
+
+    from services.robot_agent.service import run
+
+    _logging()
+    scn = _scenario(scenario)
+    if robots:
+        scn = scn.with_robots(robots)
+    try:
+        spec = scn.robot(robot)
+    except KeyError as e:
+        _fail(str(e).strip("'\""))
+    if link is not None:
+        scn = replace(scn, robots=tuple(replace(r, link=link) if r.id == robot else r for r in scn.robots))
+    del spec
+    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, robot,
+                         **({"state_dir": state_dir} if state_dir else {})))
+
+
+@app.command()
+def coordinator(scenario: ScenarioOpt = None,
+                robots: Annotated[int | None, typer.Option(help="Use N robots of (or added to) the scenario")] = None,
+                db: Annotated[Path | None, typer.Option(help="SQLite file of the mission's state")] = None,
+                connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+                cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """The coordinator: splits the work, fuses the map, tracks coverage and robots."""
+    from services.coordinator.service import run
+
+    _logging()
+    scn = _scenario(scenario)
+    if robots:
+        scn = scn.with_robots(robots)
+    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn,
+                         **({"db": db} if db else {})))
+
+
+@app.command()
+def viewer(scenario: ScenarioOpt = None,
+           spawn: Annotated[bool, typer.Option("--spawn", help="Open the native Rerun viewer")] = False,
+           web: Annotated[bool, typer.Option("--web", help="Serve the Rerun web viewer on localhost")] = False,
+           save: Annotated[Path | None, typer.Option("--save", help="Write a .rrd file")] = None,
+           rerun_url: Annotated[str | None, typer.Option("--rerun-url", help="A Rerun viewer already running")] = None,
+           connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+           cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """The viewer: the sweep live in Rerun (it only listens)."""
+    from services.viewer.service import run
+
+    _logging()
+    chosen = [m for m, on in (("spawn", spawn), ("web", web), (f"save:{save}", save is not None)) if on]
+    if len(chosen) > 1:
+        _fail("choose one of --spawn, --web, --save")
+    vmode = chosen[0] if chosen else ("none" if rerun_url else "spawn")
+    scn = _scenario(scenario)
+    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, mode=vmode,
+                         rerun_url=rerun_url))
+
+
+@app.command()
+def up(scenario: ScenarioOpt = None,
+       robots: Annotated[int | None, typer.Option(help="Number of robots (default: the scenario's)")] = None,
+       viewer: Annotated[str, typer.Option("--viewer", help="spawn | web | save:FILE | none")] = "save:mission.rrd",
+       seed: Annotated[int, typer.Option(help="Seed of the simulator's noise")] = 0,
+       db: Annotated[Path | None, typer.Option(help="Coordinator's SQLite file (default: a temporary one)")] = None,
+       json_out: JsonOpt = False,
+       connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+       cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """A whole simulated mission: router, simulator, coordinator, agents and viewer; prints the summary."""
+    from services.up import UpOptions, run
+
+    _logging(quiet=json_out)
+    if not (viewer in ("spawn", "web", "none") or viewer.startswith("save:")):
+        _fail(f"--viewer: expected spawn, web, save:FILE or none, got {viewer!r}")
+    scn = _scenario(scenario)
+    if robots:
+        scn = scn.with_robots(robots)
+    opts = UpOptions(scenario_path=str(scenario) if scenario else None, robots=robots, viewer=viewer, seed=seed,
+                     db=str(db) if db else None)
+    summary = run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts)
+    if json_out:
+        sys.stdout.write(json.dumps(summary) + "\n")
+    else:
+        for k, v in summary.items():
+            typer.echo(f"{k:>24}: {v}")
+    raise typer.Exit(0 if summary.get("completed") else 1)
+
+
+@plan_app.callback()
+def plan(ctx: typer.Context, scenario: ScenarioOpt = None,
+         planner: Annotated[str, typer.Option(help="astar | potential | visibility")] = "astar",
+         start: Annotated[str | None, typer.Option(help="X,Y in metres")] = None,
+         goal: Annotated[str | None, typer.Option(help="X,Y in metres")] = None,
+         json_out: JsonOpt = False,
+         png: Annotated[Path | None, typer.Option(help="Draw the field and the path")] = None) -> None:
+    """Plan a path (or one per robot of the scenario when --start/--goal are not given)."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from services.robot_agent.planning.plan_cmd import run_plan
+
+    _logging(quiet=True)
+    try:
+        s = _xy(start, "--start")
+        g = _xy(goal, "--goal")
+        result = run_plan(str(scenario) if scenario else None, planner, s, g, str(png) if png else None)
+    except (ScenarioError, KeyError, ValueError) as e:
+        _fail(str(e).strip("'\""))
+    _print_plan(result, json_out)
+
+
+@plan_app.command("compare")
+def plan_compare(scenario: ScenarioOpt = None, json_out: JsonOpt = False,
+                 png: Annotated[Path | None, typer.Option(help="Draw every planner's path")] = None) -> None:
+    """Every planner on every robot of the scenario, side by side (the thesis's comparison)."""
+    from services.robot_agent.planning.plan_cmd import run_compare
+
+    _logging(quiet=True)
+    try:
+        result = run_compare(str(scenario) if scenario else None, str(png) if png else None)
+    except (ScenarioError, KeyError, ValueError) as e:
+        _fail(str(e).strip("'\""))
+    _print_plan(result, json_out)
+
+
+def _xy(text: str | None, name: str) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{name}: expected X,Y in metres, got {text!r}") from None
+    return (x, y)
+
+
+def _print_plan(result, json_out: bool) -> None:
+    if json_out:
+        sys.stdout.write(json.dumps(result) + "\n")
+        return
+    for r in result if isinstance(result, list) else [result]:
+        who = f"{r.get('robot', '')} " if r.get("robot") else ""
+        typer.echo(f"{who}{r['planner']:>10}: {r['outcome']:<14} length {r['length_m']:.3f} m  {r['time_ms']:.1f} ms"
+                   f"  {len(r['path'])} points")
+
+
+@app.command()
+def status(json_out: JsonOpt = False, timeout: Annotated[float, typer.Option(help="Seconds to wait")] = 3.0,
+           connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+           cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """The mission's state from the coordinator: robots, tasks, coverage, candidate mines."""
+    from services.coordinator.query import run_status
+
+    _logging(quiet=True)
+    try:
+        doc = run_status(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), timeout_s=timeout)
+    except (TimeoutError, RuntimeError) as e:
+        _fail(str(e), 1)
+    if json_out:
+        sys.stdout.write(json.dumps(doc) + "\n")
+    else:
+        for k, v in doc.items():
+            typer.echo(f"{k:>16}: {v}")
+
+
+@app.command()
+def export(geojson: Annotated[Path, typer.Option("--geojson", help="Write the map as GeoJSON")],
+           timeout: Annotated[float, typer.Option(help="Seconds to wait")] = 3.0,
+           connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
+           cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
+    """Export the fused map (mines, obstacles, swept area) as GeoJSON."""
+    from services.coordinator.query import run_export
+
+    _logging(quiet=True)
+    try:
+        run_export(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), geojson, timeout_s=timeout)
+    except (TimeoutError, RuntimeError) as e:
+        _fail(str(e), 1)
+    typer.echo(f"wrote {geojson}", err=True)
+
+
+@app.command()
+def bench(name: Annotated[str | None, typer.Argument(help="bus | planners | sim | agent | coordinator | viewer")] = None,
+          json_out: JsonOpt = False) -> None:
+    """Benchmarks that print ratios against baselines measured in the same run."""
+    from bench import BENCHES, run_bench
+
+    _logging(quiet=True)
+    names = [name] if name else list(BENCHES)
+    for n in names:
+        if n not in BENCHES:
+            _fail(f"unknown bench {n!r}; known: {', '.join(BENCHES)}")
+    docs = [run_bench(n) for n in names]
+    if json_out:
+        sys.stdout.write(json.dumps(docs[0] if name else docs) + "\n")
+        return
+    for doc in docs:
+        typer.echo(f"== bench {doc['bench']}")
+        for case in doc["cases"]:
+            typer.echo(f"  {case['name']}: {case['metrics']}")
+        for t in doc["targets"]:
+            mark = "met" if t["met"] else "NOT MET"
+            typer.echo(f"  target {t['name']}: {t['value']:.4g} {t['unit']} (target {t['target']}) {mark}")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Odometry from measured wheel speeds (SPEC section 3), with an uncertainty that grows with distance."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from shared.kinematics import RobotProfile, point_h, uw_from_wheels, wrap_angle
+
+
+@dataclass
+class Odometry:
+    """Dead-reckoned pose of the axle midpoint; `sigma_m` is how far it is trusted (1 sigma, metres)."""
+
+    x: float
+    y: float
+    phi: float
+    profile: RobotProfile
+    distance_m: float = 0.0
+    sigma_m: float = 0.0
+    u_mps: float = 0.0
+    w_radps: float = 0.0
+
+    def update(self, wheel_l_radps: float, wheel_r_radps: float, dt_s: float) -> None:
+        """Integrate one tick of measured wheel speeds with the forward Euler of SPEC section 3."""
+        u, w = uw_from_wheels(wheel_r_radps, wheel_l_radps, self.profile)
+        self.u_mps, self.w_radps = u, w
+        self.phi = float(wrap_angle(self.phi + dt_s * w))
+        self.x += dt_s * u * math.cos(self.phi)
+        self.y += dt_s * u * math.sin(self.phi)
+        ds = abs(u) * dt_s + abs(w) * dt_s * self.profile.wheel_separation_m / 2
+        self.distance_m += ds
+        self.sigma_m = self.profile.odometry_drift_per_m * self.distance_m
+
+    @property
+    def h(self) -> tuple[float, float]:
+        hx, hy = point_h(self.x, self.y, self.phi, self.profile.detector_offset_m)
+        return float(hx), float(hy)

@@ -1,0 +1,296 @@
+"""A small typed wrapper over a zenoh.Session: typed put/subscribe, queryables and get, liveliness.
+
+Every callback decodes at the edge: a payload that does not validate is counted and logged (rate-limited) and
+never raises into zenoh. Zenoh options are applied in one fixed order (STYLE.md): config file, mode, connect,
+listen, multicast scouting, then the repeatable `--cfg KEY:VALUE` JSON5 overrides.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import zenoh
+
+from shared.keys import DEFAULT_FLEET, Keys
+from shared.messages import Message, MessageError
+
+log = logging.getLogger("swarm.bus")
+M = TypeVar("M", bound=Message)
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class QueryRefused(Exception):
+    """Raised by a queryable handler to answer the query with `reply_err` and this message."""
+
+
+class BusError(RuntimeError):
+    """A failed request on the bus (no reply, an error reply, a reply that does not validate)."""
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """The common Zenoh options of every service command (SPEC section 8)."""
+
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    mode: str | None = None
+    config_file: str | None = None
+    cfg: tuple[str, ...] = ()  # "KEY:VALUE" with VALUE in JSON5
+    fleet: str = DEFAULT_FLEET
+    multicast_scouting: bool = False
+
+    def to_config(self, *, default_mode: str = "client", default_connect: Iterable[str] = (DEFAULT_ENDPOINT,)):
+        """Build the zenoh.Config in the fixed order: file, mode, connect, listen, scouting, --cfg overrides."""
+        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        mode = self.mode or (None if self.config_file else default_mode)
+        if mode is not None:
+            if mode not in ("client", "peer", "router"):
+                raise ValueError(f"--mode: expected client, peer or router, got {mode!r}")
+            conf.insert_json5("mode", json.dumps(mode))
+        connect = list(self.connect) or ([] if self.config_file else list(default_connect))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        for item in self.cfg:
+            key, sep, value = item.partition(":")
+            if not sep or not key:
+                raise ValueError(f"--cfg {item!r}: expected KEY:VALUE with VALUE in JSON5")
+            try:
+                conf.insert_json5(key, value)
+            except Exception as e:  # zenoh raises ZError with the reason
+                raise ValueError(f"--cfg {item!r}: {e}") from None
+        return conf
+
+    def connected_to(self, endpoint: str) -> ZenohOptions:
+        return ZenohOptions(
+            connect=(endpoint,),
+            listen=(),
+            mode=self.mode,
+            config_file=self.config_file,
+            cfg=self.cfg,
+            fleet=self.fleet,
+            multicast_scouting=self.multicast_scouting,
+        )
+
+    def as_args(self) -> list[str]:
+        """The same options as command-line arguments for a child service."""
+        args: list[str] = []
+        for c in self.connect:
+            args += ["--connect", c]
+        for item in self.listen:
+            args += ["--listen", item]
+        if self.mode:
+            args += ["--mode", self.mode]
+        if self.config_file:
+            args += ["--zenoh-config", self.config_file]
+        for c in self.cfg:
+            args += ["--cfg", c]
+        args += ["--fleet", self.fleet]
+        return args
+
+
+@dataclass
+class BusStats:
+    received: Counter = field(default_factory=Counter)
+    rejected: Counter = field(default_factory=Counter)
+    callback_errors: Counter = field(default_factory=Counter)
+    sent: Counter = field(default_factory=Counter)
+
+    def total_rejected(self) -> int:
+        return sum(self.rejected.values())
+
+
+class Bus:
+    """One zenoh session with typed helpers. Use as a context manager so it closes on any exit."""
+
+    def __init__(self, options: ZenohOptions | zenoh.Config, *, name: str = "swarm"):
+        if isinstance(options, ZenohOptions):
+            self.keys = Keys(options.fleet)
+            conf = options.to_config()
+        else:
+            self.keys = Keys(DEFAULT_FLEET)
+            conf = options
+        self.name = name
+        self.stats = BusStats()
+        self._last_log: dict[str, float] = {}
+        self._decls: list[Any] = []
+        self._lock = threading.Lock()
+        self.session = zenoh.open(conf)
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    # -- lifecycle --------------------------------------------------------------------------------------------
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        with self._lock:
+            decls, self._decls = self._decls, []
+            pubs, self._publishers = list(self._publishers.values()), {}
+        for d in reversed(decls + pubs):
+            try:
+                d.undeclare()
+            except Exception:  # already undeclared or session gone: nothing to undo
+                pass
+        if not self.session.is_closed():
+            self.session.close()
+
+    # -- publish ----------------------------------------------------------------------------------------------
+    def put(self, key: str, msg: Message, *, express: bool = False) -> None:
+        """Publish one message on `key` (a declared publisher per key is reused)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            with self._lock:
+                pub = self._publishers.get(key)
+                if pub is None:
+                    pub = self.session.declare_publisher(key, express=express)
+                    self._publishers[key] = pub
+        pub.put(msg.encode())
+        self.stats.sent[key] += 1
+
+    def put_raw(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload)
+
+    # -- subscribe --------------------------------------------------------------------------------------------
+    def subscribe(self, key: str, cls: type[M], callback: Callable[[M, str], None]) -> Any:
+        """Call `callback(msg, key)` for each valid `cls` message on `key`; invalid ones are counted, logged."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            try:
+                msg = cls.decode(sample.payload.to_bytes())
+            except MessageError as e:
+                self._reject(k, e)
+                return
+            self.stats.received[key] += 1
+            try:
+                callback(msg, k)
+            except Exception:  # a handler bug must not kill zenoh's thread: log it and count it
+                self.stats.callback_errors[key] += 1
+                log.exception("%s: handler for %s failed", self.name, k)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        with self._lock:
+            self._decls.append(sub)
+        return sub
+
+    def _reject(self, key: str, err: Exception) -> None:
+        self.stats.rejected[key] += 1
+        now = time.monotonic()
+        if now - self._last_log.get(key, -1e9) > 5.0:
+            self._last_log[key] = now
+            log.warning(
+                "%s: rejected payload on %s: %s (%d rejected on this key)", self.name, key, err,
+                self.stats.rejected[key],
+            )
+
+    # -- queries ----------------------------------------------------------------------------------------------
+    def queryable(self, key: str, handler: Callable[[str, dict[str, str]], Message]) -> Any:
+        """Answer queries on `key` with `handler(key, parameters) -> Message`; QueryRefused -> reply_err."""
+
+        def on_query(query: zenoh.Query) -> None:
+            params = {k: v for k, v in query.parameters}
+            try:
+                msg = handler(str(query.key_expr), params)
+            except QueryRefused as e:
+                self.stats.rejected[key] += 1
+                query.reply_err(str(e).encode())
+                return
+            except Exception as e:  # answer, never leave the asker waiting for its timeout
+                self.stats.callback_errors[key] += 1
+                log.exception("%s: queryable %s failed", self.name, key)
+                query.reply_err(f"internal error: {type(e).__name__}: {e}".encode())
+                return
+            query.reply(key, msg.encode())
+
+        q = self.session.declare_queryable(key, on_query)
+        with self._lock:
+            self._decls.append(q)
+        return q
+
+    def get(self, selector: str, cls: type[M], *, timeout_s: float = 2.0) -> list[M]:
+        """Query and return every valid reply; error replies raise BusError."""
+        out: list[M] = []
+        errors: list[str] = []
+        for reply in self.session.get(selector, timeout=timeout_s):
+            if reply.ok is not None:
+                try:
+                    out.append(cls.decode(reply.ok.payload.to_bytes()))
+                except MessageError as e:
+                    self._reject(selector, e)
+                    errors.append(str(e))
+            else:
+                errors.append(reply.err.payload.to_string())
+        if not out and errors:
+            raise BusError(f"query {selector}: {'; '.join(errors)}")
+        return out
+
+    def get_one(self, selector: str, cls: type[M], *, timeout_s: float = 2.0) -> M:
+        replies = self.get(selector, cls, timeout_s=timeout_s)
+        if not replies:
+            raise BusError(f"query {selector}: no reply within {timeout_s} s")
+        return replies[0]
+
+    # -- liveliness -------------------------------------------------------------------------------------------
+    def token(self, key: str) -> zenoh.LivelinessToken:
+        tok = self.session.liveliness().declare_token(key)
+        with self._lock:
+            self._decls.append(tok)
+        return tok
+
+    def watch(self, key: str, callback: Callable[[str, bool], None], *, history: bool = True) -> Any:
+        """Call `callback(key, alive)` on each liveliness change under `key` (with the present ones first)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:  # as for subscribers: never raise into zenoh
+                log.exception("%s: liveliness handler for %s failed", self.name, key)
+
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=history)
+        with self._lock:
+            self._decls.append(sub)
+        return sub
+
+    def alive(self, key: str, *, timeout_s: float = 2.0) -> list[str]:
+        """Keys of the liveliness tokens present now under `key`."""
+        return [str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout_s) if r.ok]
+
+    def wait_alive(self, key: str, *, count: int = 1, timeout_s: float = 10.0) -> list[str]:
+        """Wait until at least `count` tokens are present under `key` (event-driven, with a deadline)."""
+        seen: set[str] = set()
+        cond = threading.Condition()
+
+        def on_change(k: str, up: bool) -> None:
+            with cond:
+                if up:
+                    seen.add(k)
+                else:
+                    seen.discard(k)
+                cond.notify_all()
+
+        sub = self.session.liveliness().declare_subscriber(
+            key, lambda s: on_change(str(s.key_expr), s.kind == zenoh.SampleKind.PUT), history=True
+        )
+        try:
+            with cond:
+                ok = cond.wait_for(lambda: len(seen) >= count, timeout=timeout_s)
+            if not ok:
+                raise TimeoutError(f"{key}: {len(seen)} of {count} alive after {timeout_s} s: {sorted(seen)}")
+            return sorted(seen)
+        finally:
+            sub.undeclare()
