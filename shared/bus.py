@@ -174,7 +174,7 @@ class Bus:
             try:
                 msg = cls.decode(sample.payload.to_bytes())
             except MessageError as e:
-                self._reject(k, e)
+                self._reject(key, e, where=k)
                 return
             self.stats.received[key] += 1
             try:
@@ -188,14 +188,15 @@ class Bus:
             self._decls.append(sub)
         return sub
 
-    def _reject(self, key: str, err: Exception) -> None:
+    def _reject(self, key: str, err: Exception, *, where: str | None = None) -> None:
+        """Count a payload refused on subscription `key` (received on `where`) and log it, at most every 5 s."""
         self.stats.rejected[key] += 1
         now = time.monotonic()
         if now - self._last_log.get(key, -1e9) > 5.0:
             self._last_log[key] = now
             log.warning(
-                "%s: rejected payload on %s: %s (%d rejected on this key)", self.name, key, err,
-                self.stats.rejected[key],
+                "%s: rejected payload on %s: %s (%d rejected on %s)", self.name, where or key, err,
+                self.stats.rejected[key], key,
             )
 
     # -- queries ----------------------------------------------------------------------------------------------

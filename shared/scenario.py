@@ -55,6 +55,7 @@ class Field:
 class Mine:
     x: float
     y: float
+    signature: float = 1.0  # strength of its metal (0..1): scales the simulated detector's level
 
 
 @dataclass(frozen=True)
@@ -125,18 +126,29 @@ class Scenario:
     def known_obstacles(self) -> tuple[Shape, ...]:
         return tuple(o for o in self.obstacles if o.known)
 
-    def with_robots(self, n: int) -> Scenario:
-        """The same scenario with n robots: the first n, or more placed along the left edge."""
+    def with_robots(self, n: int, spacing_m: float = 0.2) -> Scenario:
+        """The same scenario with n robots: the first n, or more placed in free columns from the left edge."""
         robots = list(self.robots[:n])
         x0, y0, x1, y1 = self.field.bounds
+        margin = 0.1
+        x = x0 + margin
+        y = y0 + margin
         k = len(robots)
         while len(robots) < n:
-            y = y0 + 0.1 + 0.15 * k
-            if y > y1 - 0.1:
-                raise ScenarioError(self.source, "robots", f"no room on the left edge for {n} robots")
-            goal = (x1 - 0.15, y)
-            robots.append(RobotSpec(id=f"r{k + 1}", start=(x0 + 0.1, y, 0.0), goal=goal))
-            k += 1
+            if y > y1 - margin:
+                x, y = x + spacing_m, y0 + margin
+                if x > x1 - margin:
+                    raise ScenarioError(self.source, "robots", f"no room in the field for {n} robots")
+            clear = all(math.hypot(x - r.start[0], y - r.start[1]) >= spacing_m for r in robots)
+            clear = clear and not any(o.contains(x, y, margin=0.1) for o in self.obstacles)
+            if clear:
+                k += 1
+                rid = f"r{k}"
+                while any(r.id == rid for r in robots):
+                    k += 1
+                    rid = f"r{k}"
+                robots.append(RobotSpec(id=rid, start=(x, y, 0.0), goal=(x1 - 0.15, y)))
+            y += spacing_m
         return replace(self, robots=tuple(robots))
 
     def resolved(self) -> Scenario:
@@ -375,7 +387,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
         raise ScenarioError(source, "mines", "expected an array of tables ([[mines]])")
     for i, md in enumerate(raw_mines):
         r = _Reader(source, f"mines[{i}]", md)
-        m = Mine(r.number("x"), r.number("y"))
+        m = Mine(r.number("x"), r.number("y"), r.number("signature", 1.0, minimum=0.0, maximum=1.0))
         r.done()
         if not fld.contains(m.x, m.y):
             raise ScenarioError(source, f"mines[{i}]", f"mine at ({m.x}, {m.y}) is outside the field {fld.bounds}")

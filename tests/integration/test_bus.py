@@ -1,0 +1,82 @@
+"""The typed bus over a real router: publish/subscribe, queries with errors, liveliness, garbage at the edge."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from shared.bus import Bus, BusError, QueryRefused
+from shared.messages import Command, MissionState, Pose
+
+
+def _collector():
+    got: list = []
+    cond = threading.Condition()
+
+    def cb(msg, key):
+        with cond:
+            got.append((msg, key))
+            cond.notify_all()
+
+    def wait(n: int, timeout_s: float = 5.0):
+        with cond:
+            assert cond.wait_for(lambda: len(got) >= n, timeout=timeout_s), f"got {len(got)} of {n}"
+        return got
+
+    return cb, wait, got
+
+
+def test_typed_put_subscribe_and_rejects(bus: Bus, zopts):
+    cb, wait, got = _collector()
+    key = bus.keys.robot("r1", "cmd")
+    bus.subscribe(bus.keys.all_robots("cmd"), Command, cb)
+    with Bus(zopts, name="other") as other:
+        # the subscription needs a moment to reach the router: publish until the first message arrives
+        arrived = threading.Event()
+        for i in range(100):
+            other.put(key, Command(robot="r1", tick=i, u_mps=0.1, w_radps=0.0))
+            if arrived.wait(0.05) or got:
+                break
+        n0 = len(wait(1))
+        other.put_raw(key, b"\x00garbage")
+        other.put_raw(key, Pose(robot="r1", tick=1, stamp_s=0.0, x=0, y=0, phi=0).encode())  # wrong kind
+        other.put(key, Command(robot="r1", tick=999, u_mps=0.2, w_radps=0.1))
+        msgs = wait(n0 + 1)
+    assert msgs[-1][0].tick == 999 and msgs[-1][1] == key
+    assert bus.stats.rejected[bus.keys.all_robots("cmd")] == 2, bus.stats.rejected
+
+
+def test_queryable_answers_and_refuses(bus: Bus, zopts):
+    state = MissionState(stamp_s=1.0, scenario="s", kind="sweep", done=False)
+
+    def handler(key, params):
+        if params:
+            raise QueryRefused(f"no parameters expected, got {sorted(params)}")
+        return state
+
+    bus.queryable(bus.keys.mission_state, handler)
+    with Bus(zopts, name="asker") as asker:
+        assert asker.get_one(asker.keys.mission_state, MissionState, timeout_s=5.0) == state
+        with pytest.raises(BusError, match="no parameters expected"):
+            asker.get(asker.keys.mission_state + "?x=1", MissionState, timeout_s=5.0)
+
+
+def test_liveliness_history_and_delete(bus: Bus, zopts):
+    events: list = []
+    cond = threading.Condition()
+
+    def on_change(key, up):
+        with cond:
+            events.append((key.rsplit("/", 1)[-1], up))
+            cond.notify_all()
+
+    with Bus(zopts, name="robot") as robot:
+        tok = robot.token(robot.keys.alive_robot("r7"))
+        bus.wait_alive(bus.keys.alive_robots, count=1, timeout_s=5.0)
+        bus.watch(bus.keys.alive_robots, on_change, history=True)
+        with cond:
+            assert cond.wait_for(lambda: ("r7", True) in events, timeout=5.0)  # from history
+        tok.undeclare()
+        with cond:
+            assert cond.wait_for(lambda: ("r7", False) in events, timeout=5.0)
