@@ -7,6 +7,7 @@ listen, multicast scouting, then the repeatable `--cfg KEY:VALUE` JSON5 override
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
@@ -140,10 +141,8 @@ class Bus:
             decls, self._decls = self._decls, []
             pubs, self._publishers = list(self._publishers.values()), {}
         for d in reversed(decls + pubs):
-            try:
+            with contextlib.suppress(Exception):  # already undeclared, or the session is gone: nothing to undo
                 d.undeclare()
-            except Exception:  # already undeclared or session gone: nothing to undo
-                pass
         if not self.session.is_closed():
             self.session.close()
 

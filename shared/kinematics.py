@@ -128,7 +128,7 @@ def _apply(profile: RobotProfile, data: dict[str, Any], where: str) -> RobotProf
         current = getattr(profile, key)
         if isinstance(current, tuple):
             value = tuple(float(v) for v in value)
-        elif isinstance(current, bool) or isinstance(current, str):
+        elif isinstance(current, (bool, str)):
             value = type(current)(value)
         elif isinstance(current, int):
             if not isinstance(value, int):

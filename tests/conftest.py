@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import Bus, ZenohOptions
 from services.up import free_port
+from shared.bus import Bus, ZenohOptions
 
 REPO = Path(__file__).resolve().parents[1]
 

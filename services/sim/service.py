@@ -102,8 +102,11 @@ class SimService:
                 timeout=max(0.0, deadline - time.monotonic()),
             )
         if not ok:
-            log.warning("starting without %s: not alive after %.0f s", set(self.robots) - self.alive,
-                        self.opts.start_deadline_s)
+            log.warning(
+                "starting without %s: not alive after %.0f s",
+                set(self.robots) - self.alive,
+                self.opts.start_deadline_s,
+            )
 
     def run(self) -> int:
         if self.opts.lockstep:
@@ -119,8 +122,11 @@ class SimService:
                 deadline = time.monotonic() + self.opts.answer_deadline_s
                 with self.cond:
                     self.cond.wait_for(
-                        lambda: self.stop.is_set() or self.mission_done
-                        or all(self.answered.get(r) == tick for r in self.alive if r in self.robots),
+                        lambda: (
+                            self.stop.is_set()
+                            or self.mission_done
+                            or all(self.answered.get(r) == tick for r in self.alive if r in self.robots)
+                        ),
                         timeout=self.opts.answer_deadline_s,
                     )
                     late = [r for r in self.alive if r in self.robots and self.answered.get(r) != tick]

@@ -11,7 +11,6 @@ import threading
 from shared.bus import Bus
 from shared.messages import MissionState
 from shared.scenario import load_scenario
-
 from tests.conftest import REPO
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import random
 
@@ -10,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench._examples import typical
 from shared import messages as M
 from shared.messages import REGISTRY, SCHEMA_VERSION, MessageError, decode_any
 
@@ -91,32 +93,8 @@ def _structured_garbage(rng: random.Random, cls) -> bytes:
     return msgpack.packb(valid)
 
 
-def _value(conv, rng: random.Random):
-    """A valid value for one field converter, drawn from `rng` (deterministic examples for the garbage test)."""
-    if isinstance(conv, M._Float):
-        return rng.uniform(max(conv.lo, -1e3), min(conv.hi, 1e3))
-    if isinstance(conv, M._Int):
-        return rng.randint(max(conv.lo, 0), min(conv.hi, 10**6))
-    if isinstance(conv, M._Bool):
-        return rng.random() < 0.5
-    if isinstance(conv, M._Str):
-        return rng.choice(conv.choices) if conv.choices else rng.choice(["r1", "", "robot-7"])
-    if isinstance(conv, M._Bytes):
-        return bytes(rng.randrange(256) for _ in range(rng.randint(0, 16)))
-    if isinstance(conv, M._Optional):
-        return None if rng.random() < 0.3 else _value(conv.inner, rng)
-    if isinstance(conv, M._Tuple):
-        if conv.variable:
-            return tuple(_value(conv.items[0], rng) for _ in range(rng.randint(0, 4)))
-        return tuple(_value(c, rng) for c in conv.items)
-    if isinstance(conv, M._Record):
-        return _example(conv.cls, rng)
-    raise TypeError(conv)
-
-
 def _example(cls, rng: random.Random | None = None):
-    rng = rng or random.Random(7)
-    return cls(**{name: _value(conv, rng) for name, conv in cls._spec})
+    return typical(cls, rng)
 
 
 def test_ten_thousand_garbage_payloads_raise_only_message_error():
@@ -138,10 +116,8 @@ def test_ten_thousand_garbage_payloads_raise_only_message_error():
         except MessageError as e:
             raised += 1
             assert str(e).startswith(cls.__name__)
-        try:
+        with contextlib.suppress(MessageError):
             decode_any(payload)
-        except MessageError:
-            pass
     assert raised > 5000  # most garbage is refused (some mutations stay valid by chance)
 
 
