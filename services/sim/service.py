@@ -88,6 +88,12 @@ class SimService:
             self.answered[rid] = cmd.tick
             self.cond.notify_all()
 
+    def _answered(self, tick: int) -> bool:
+        """Every live robot has answered `tick` (or the loop is stopping)."""
+        if self.stop.is_set() or self.mission_done:
+            return True
+        return all(self.answered.get(r) == tick for r in self.alive if r in self.robots)
+
     def _publish_tick(self) -> None:
         for tel in self.core.telemetries():
             self.bus.put(self.keys.robot(tel.robot, "telemetry"), tel)
@@ -121,14 +127,7 @@ class SimService:
             if self.opts.lockstep:
                 deadline = time.monotonic() + self.opts.answer_deadline_s
                 with self.cond:
-                    self.cond.wait_for(
-                        lambda: (
-                            self.stop.is_set()
-                            or self.mission_done
-                            or all(self.answered.get(r) == tick for r in self.alive if r in self.robots)
-                        ),
-                        timeout=self.opts.answer_deadline_s,
-                    )
+                    self.cond.wait_for(lambda t=tick: self._answered(t), timeout=self.opts.answer_deadline_s)
                     late = [r for r in self.alive if r in self.robots and self.answered.get(r) != tick]
                     if late and time.monotonic() >= deadline:
                         self.late_commands += len(late)
