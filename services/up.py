@@ -217,7 +217,8 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
             children.append(Child("sim", ["sim", *common_scn, "--seed", str(opts.seed), *zargs], run_dir,
                                   vital=True))
             for spec in scenario.robots:
-                children.append(Child(f"agent-{spec.id}", ["agent", *common_scn, "--robot", spec.id, *zargs],
+                children.append(Child(f"agent-{spec.id}", ["agent", *common_scn, "--robot", spec.id,
+                                                           "--state-dir", str(run_dir / "state"), *zargs],
                                       run_dir, vital=False))
             viewer = opts.viewer
             if viewer == "spawn" and not _has_display():

@@ -48,6 +48,13 @@ class RobotProfile:
     wheel_slip: float = 0.0  # fraction of wheel speed lost to slip (random, per wheel)
     odometry_drift_per_m: float = 0.02  # odometry position uncertainty (1 sigma) per metre travelled
     link_timeout_s: float = 0.5  # agent: no telemetry for this long = link lost, robot stopped
+    # agent behaviour
+    plan_margin_m: float = 0.015  # planners inflate obstacles by body_radius_m + this
+    keepout_radius_m: float = 0.03  # a detected mine blocks a disc this big (plus the body inflation)
+    obstacle_report_range_m: float = 0.3  # range readings nearer than this become obstacles in the agent's map
+    obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
+    robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
+    align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn
     battery_full_v: float = 12.6
     battery_empty_v: float = 9.9
     battery_capacity_ah: float = 2.2

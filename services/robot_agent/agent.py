@@ -2,17 +2,54 @@
 
 No bus, no clock: the service calls `on_telemetry` for every tick the robot sends and publishes what it returns.
 The same core drives a simulated robot and a real one; only the link differs.
+
+A task becomes a queue of legs; each leg is a path of point h (the detector) followed with the path controller
+of SPEC section 3 at a speed cap. Legs over ground that may not be swept run at the mine-safe speed of the
+profile. On a metal detection the robot stops at once (the detector leads the body), reports it, marks a
+keep-out disc, backs straight off over the ground it came from, and replans the rest of its leg around the disc.
+Range readings near the robot become obstacles in its map and trigger a replan when they cut its path.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from services.robot_agent.control.path_following import PathTrack, path_step
 from services.robot_agent.odometry import Odometry
-from shared.kinematics import RobotProfile, jacobian_inv_apply, limit_wheels, point_h
+from services.robot_agent.planning import get_planner, smooth_path
+from shared.grid import OccupancyGrid
+from shared.kinematics import RobotProfile, limit_wheels, wrap_angle
 from shared.messages import Command, Pose, Status, Task, Telemetry, Trace
 from shared.scenario import RobotSpec, Scenario
+
+
+@dataclass
+class Leg:
+    """One stretch of a task: a path of point h (or a target, planned when the leg starts)."""
+
+    kind: str  # "transit" (plan to target), "lane" (fixed path, sweeping), "scan" (fixed path, confirm)
+    target: tuple[float, float]
+    path: np.ndarray | None = None  # fixed path (lanes, scans); transits are planned when they start
+    speed_mps: float = 0.0
+    lane: int = -1
+    track: PathTrack | None = None
+    progress_m: float = 0.0
+    aligned: bool = False
+    turning: bool = False  # turning on the spot before the leg starts
+    replans: int = 0
+
+
+@dataclass
+class NewDetection:
+    kind: str  # "metal" | "obstacle"
+    x: float
+    y: float
+    size_m: float
+    sigma_m: float
 
 
 @dataclass
@@ -22,34 +59,28 @@ class TickResult:
     trace: Trace
     status_changed: bool = False
     events: list[str] = field(default_factory=list)
-
-
-def position_control(
-    x: float, y: float, phi: float, goal: tuple[float, float], profile: RobotProfile
-) -> tuple[float, float, float, float, float]:
-    """SPEC 3 position control of point h: [u, w] = J^-1 K he, K = kmax / (1 + k1 |he|); wheel-limited.
-
-    Returns (u, w, gain, ex, ey).
-    """
-    hx, hy = point_h(x, y, phi, profile.detector_offset_m)
-    ex, ey = goal[0] - hx, goal[1] - hy
-    gain = profile.pos_kmax / (1.0 + profile.pos_k1 * math.hypot(ex, ey))
-    u, w = jacobian_inv_apply(phi, profile.detector_offset_m, gain * ex, gain * ey)
-    u, w = limit_wheels(u, w, profile)
-    return u, w, gain, float(ex), float(ey)
+    detections: list[NewDetection] = field(default_factory=list)
+    path: np.ndarray | None = None  # a new planned path to publish
 
 
 class AgentCore:
-    """State of one robot agent: odometry, the current task, and what it reports."""
+    """State of one robot agent: odometry, its own map, the current task as legs, and what it reports."""
 
-    def __init__(self, spec: RobotSpec, profile: RobotProfile, scenario: Scenario):
+    MAX_REPLANS = 6
+
+    def __init__(self, spec: RobotSpec, profile: RobotProfile, scenario: Scenario, *,
+                 pose: tuple[float, float, float] | None = None, distance_m: float = 0.0):
         self.spec = spec
         self.robot = spec.id
         self.profile = profile
         self.scenario = scenario
-        x, y, phi = spec.start
-        self.odom = Odometry(x, y, phi, profile)
-        self.home = (x, y)
+        x, y, phi = pose if pose is not None else spec.start
+        self.odom = Odometry(x, y, phi, profile, distance_m=distance_m,
+                             sigma_m=profile.odometry_drift_per_m * distance_m)
+        self.home = tuple(float(v) for v in spec.start[:2])
+        self.grid = OccupancyGrid.from_scenario(scenario, robot=spec,
+                                                inflation_m=profile.body_radius_m + profile.plan_margin_m)
+        self.safe_speed = profile.safe_sweep_speed_mps()
         self.task: Task | None = None
         self.task_state = "none"
         self.state = "idle"
@@ -60,6 +91,31 @@ class AgentCore:
         self.last_stamp_s: float | None = None
         self.stamp_s = 0.0
         self.tick = 0
+        self.legs: deque[Leg] = deque()
+        self.metal_prev = False
+        self.backoff: tuple[float, float] | None = None  # detection point we are backing away from
+        self.backoff_ticks = 0
+        self.mines: list[tuple[float, float]] = []
+        # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
+        # sensors do not map a neighbour as an obstacle in the first ticks
+        self.others: dict[str, tuple[float, float, float, float]] = {
+            r.id: (r.start[0], r.start[1], r.start[2], -1e9) for r in scenario.robots if r.id != spec.id
+        }
+        self.known_shapes = scenario.resolved().known_obstacles
+        self.wait_ticks = 0
+        self.lanes_done = 0
+        self.lanes_skipped = 0
+
+    # -- the world ------------------------------------------------------------------------------------------
+    def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
+        if robot != self.robot:
+            self.others[robot] = (x, y, phi, stamp_s)
+
+    def on_known_mine(self, x: float, y: float) -> None:
+        """A mine the fleet knows (from the coordinator's map): keep out of it."""
+        if all(math.hypot(x - mx, y - my) > 0.02 for mx, my in self.mines):
+            self.mines.append((x, y))
+            self.grid.add_disc(x, y, self.profile.keepout_radius_m)
 
     # -- tasks ------------------------------------------------------------------------------------------------
     def on_task(self, task: Task) -> bool:
@@ -68,21 +124,51 @@ class AgentCore:
             return False
         if self.task is not None and task.task_id == self.task.task_id:
             return False
+        if self.task is not None and self.task_state in ("accepted", "active"):
+            self.detail = f"task {self.task.task_id} pre-empted by {task.task_id}"
         self.task = task
         self.task_state = "accepted"
+        self.legs.clear()
+        self.backoff = None
+        speed = task.speed_mps or self.safe_speed
+        speed = min(speed, self.safe_speed) if task.kind in ("sweep", "explore", "confirm") else speed
+        # a robot never drives faster than the mine-safe speed over ground that may not be swept
+        speed = min(speed, self.safe_speed)
         if task.kind == "stop":
             self.state, self.task_state = "stopped", "done"
-        elif task.kind in ("navigate", "explore", "home", "confirm", "sweep"):
-            self.state = "moving"
+            return True
+        if task.kind == "home":
+            self.legs.append(Leg("transit", self.home, speed_mps=speed))
+        elif task.kind in ("navigate", "explore") and task.goal is not None:
+            self.legs.append(Leg("transit", (float(task.goal[0]), float(task.goal[1])), speed_mps=speed))
+        elif task.kind == "sweep":
+            for i, (x0, y0, x1, y1) in enumerate(task.lanes):
+                self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, lane=i))
+                n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.02) + 1)
+                pts = np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
+                self.legs.append(Leg("lane", (x1, y1), path=pts, speed_mps=speed, lane=i))
+        elif task.kind == "confirm" and task.goal is not None:
+            self.legs.extend(self._confirm_legs(task.goal, speed))
+        else:
+            self.task_state = "failed"
+            self.detail = f"task {task.task_id}: {task.kind} needs {'a goal' if task.goal is None else 'lanes'}"
+            self.state = "idle"
+            return True
+        self.state = "moving"
         return True
 
-    def _goal(self) -> tuple[float, float] | None:
-        t = self.task
-        if t is None:
-            return None
-        if t.kind == "home":
-            return self.home
-        return t.goal
+    def _confirm_legs(self, goal: tuple[float, float], speed: float) -> list[Leg]:
+        """Approach the candidate from across the lanes (another heading than the sweep's), then scan over it."""
+        gx, gy = goal
+        for ang in (math.pi / 2, -math.pi / 2, 0.0, math.pi):
+            d = 0.12
+            sx, sy = gx - d * math.cos(ang), gy - d * math.sin(ang)
+            ex, ey = gx + 0.02 * math.cos(ang), gy + 0.02 * math.sin(ang)
+            if bool(self.grid.is_free(sx, sy)) and self.scenario.field.contains(ex, ey):
+                n = 8
+                pts = np.column_stack([np.linspace(sx, ex, n), np.linspace(sy, ey, n)])
+                return [Leg("transit", (sx, sy), speed_mps=speed), Leg("scan", (ex, ey), path=pts, speed_mps=speed)]
+        return [Leg("transit", (gx, gy), speed_mps=speed)]
 
     # -- link -------------------------------------------------------------------------------------------------
     def on_link_lost(self) -> bool:
@@ -92,6 +178,158 @@ class AgentCore:
         self.link_ok = False
         self.detail = "no telemetry from the robot"
         return True
+
+    # -- planning ---------------------------------------------------------------------------------------------
+    def _plan(self, leg: Leg, events: list[str]) -> np.ndarray | None:
+        """Plan a transit from point h (or the body centre when h is in a blocked cell) to the leg's target."""
+        o = self.odom
+        hx, hy = o.h
+        start = (hx, hy) if bool(self.grid.is_free(hx, hy)) else (o.x, o.y)
+        name = self.task.planner if self.task is not None else "astar"
+        if self.task is not None and self.task.kind == "explore":
+            name = "potential"
+        try:
+            planner = get_planner(name)
+        except KeyError:
+            planner = get_planner("astar")
+        res = planner.plan(self.grid, start, leg.target)
+        if not res.found and name != "astar":
+            events.append(f"{name} planner: {res.outcome}; falling back to astar")
+            res = get_planner("astar").plan(self.grid, start, leg.target)
+        if not res.found:
+            events.append(f"no path to {tuple(round(v, 3) for v in leg.target)}: {res.outcome} {res.message}")
+            return None
+        path = res.path_m
+        if len(path) >= 3:
+            sm = smooth_path(self.grid, path)
+            if sm.collision_free:
+                path = sm.path_m
+        return np.asarray(path, dtype=float)
+
+    def _start_leg(self, leg: Leg, events: list[str]) -> bool:
+        """Make the leg's track; False when it cannot be done (no path)."""
+        if leg.kind == "transit":
+            path = self._plan(leg, events)
+            if path is None:
+                return False
+        else:
+            assert leg.path is not None
+            path = leg.path
+        leg.track = PathTrack.from_points(path)
+        leg.progress_m = 0.0
+        return True
+
+    def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
+        if leg.track is None:
+            return False
+        tr = leg.track
+        s = np.linspace(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m), 12)
+        pts = np.array([tr.locate(v)[:2] for v in s])
+        return not bool(np.all(self.grid.is_free(pts[:, 0], pts[:, 1])))
+
+    def _detour(self, leg: Leg, events: list[str]) -> bool:
+        """The leg's path is cut: re-join it beyond the blocked part (lanes) or re-plan it (transits)."""
+        leg.replans += 1
+        if leg.replans > self.MAX_REPLANS:
+            events.append(f"giving up leg to {leg.target} after {self.MAX_REPLANS} replans")
+            return False
+        if leg.kind == "transit":
+            return self._start_leg(leg, events)
+        assert leg.track is not None
+        tr = leg.track
+        s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
+        pts = np.array([tr.locate(v)[:2] for v in s]).reshape(-1, 2)
+        free = np.asarray(self.grid.is_free(pts[:, 0], pts[:, 1]), dtype=bool)
+        blocked_idx = np.flatnonzero(~free)
+        if len(blocked_idx) == 0:
+            return True
+        after = np.flatnonzero(free[blocked_idx[0]:]) + blocked_idx[0]
+        # re-join where the rest of the lane is free for a while
+        rejoin = None
+        for i in after:
+            if free[i: i + 4].all():
+                rejoin = int(i + 2) if i + 2 < len(pts) else int(i)
+                break
+        if rejoin is None:
+            events.append(f"lane {leg.lane}: the rest is blocked, skipped")
+            self.lanes_skipped += 1
+            return False
+        remainder = pts[rejoin:]
+        detour = Leg("transit", (float(remainder[0, 0]), float(remainder[0, 1])), speed_mps=leg.speed_mps,
+                     lane=leg.lane)
+        if not self._start_leg(detour, events):
+            events.append(f"lane {leg.lane}: no detour around the blocked part, skipped")
+            self.lanes_skipped += 1
+            return False
+        rest = Leg("lane", leg.target, path=remainder if len(remainder) > 1 else np.vstack([remainder, remainder]),
+                   speed_mps=leg.speed_mps, lane=leg.lane, replans=leg.replans)
+        self.legs.popleft()
+        self.legs.appendleft(rest)
+        self.legs.appendleft(detour)
+        return True
+
+    # -- perception -------------------------------------------------------------------------------------------
+    def _ranges(self, tel: Telemetry, detections: list[NewDetection]) -> bool:
+        """Near range readings become obstacles (not where another robot is); True if the map changed."""
+        o = self.odom
+        p = self.profile
+        changed = False
+        x0, y0, x1, y1 = self.scenario.field.bounds
+        for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
+            if not (p.range_min_m <= r <= p.obstacle_report_range_m):
+                continue
+            ang = o.phi + mount
+            # the sensor sits on the body's rim
+            dist = p.body_radius_m + r + p.obstacle_sample_radius_m
+            ox, oy = o.x + dist * math.cos(ang), o.y + dist * math.sin(ang)
+            if not (x0 + 0.01 < ox < x1 - 0.01 and y0 + 0.01 < oy < y1 - 0.01):
+                continue
+            if any(math.hypot(ox - rx, oy - ry) < p.body_radius_m + 0.04 for rx, ry, _, _ in self.others.values()):
+                continue
+            if any(float(s.distance(ox, oy)) < 0.03 for s in self.known_shapes):
+                continue  # a known obstacle seen again
+            r_c, c_c = self.grid.world_to_cell(ox, oy)
+            if self.grid.in_bounds_cell(r_c, c_c) and self.grid.occupied[int(r_c), int(c_c)]:
+                continue
+            self.grid.add_disc(ox, oy, p.obstacle_sample_radius_m)
+            detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
+            changed = True
+        return changed
+
+    def _metal(self, tel: Telemetry, detections: list[NewDetection], events: list[str]) -> bool:
+        """A rising edge of the detector: report the mine and back off. True when it happened."""
+        rising = tel.metal and not self.metal_prev
+        self.metal_prev = tel.metal
+        if not rising or self.backoff is not None:
+            return False
+        o = self.odom
+        hx, hy = o.h
+        # the mine entered the footprint at its leading edge: half a footprint ahead of h along the motion
+        vx = o.u_mps * math.cos(o.phi)
+        vy = o.u_mps * math.sin(o.phi)
+        speed = math.hypot(vx, vy)
+        lead = self.profile.detector_radius_m * 0.6
+        mx, my = (hx + lead * vx / speed, hy + lead * vy / speed) if speed > 1e-3 else (hx, hy)
+        detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
+        events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
+        self.on_known_mine(mx, my)
+        self.backoff = (mx, my)
+        self.backoff_ticks = 0
+        return True
+
+    def _yield_to_others(self) -> bool:
+        """Right of way: stop when another robot is close ahead and has the right of way (the lower id)."""
+        o = self.odom
+        for rid, (x, y, _phi, stamp) in self.others.items():
+            if self.stamp_s - stamp > 2.0:
+                continue
+            d = math.hypot(x - o.x, y - o.y)
+            if d > self.profile.robot_clearance_m:
+                continue
+            bearing = abs(float(wrap_angle(math.atan2(y - o.y, x - o.x) - o.phi)))
+            if bearing < math.radians(70) and (rid < self.robot or d < 2.2 * self.profile.body_radius_m):
+                return True
+        return False
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry) -> TickResult:
@@ -105,34 +343,134 @@ class AgentCore:
         self.battery_v = tel.battery_v
         self.link_ok = True
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
-        o = self.odom
-        u = w = gain = ex = ey = 0.0
         events: list[str] = []
-        goal = self._goal()
-        if self.state == "moving" and goal is not None:
+        detections: list[NewDetection] = []
+        new_path: np.ndarray | None = None
+        u = w = gain = ex = ey = 0.0
+        moving = self.state == "moving"
+        if moving:
             if self.task_state == "accepted":
                 self.task_state = "active"
-            u, w, gain, ex, ey = position_control(o.x, o.y, o.phi, goal, self.profile)
-            if math.hypot(ex, ey) < self.scenario.mission.goal_tolerance_m:
+            if self._metal(tel, detections, events):
                 u = w = 0.0
-                self.state = "done"
-                self.task_state = "done"
-                self.goals_reached += 1
-                events.append(f"goal {goal} reached")
+            elif self.backoff is not None:
+                u, w = self._back_off(events)
+                if self.backoff is None and self.legs and not self._detour(self.legs[0], events):
+                    self._drop_leg(events)
+                if self.legs and self.legs[0].track is not None and self.backoff is None:
+                    new_path = self.legs[0].track.points
+            else:
+                if self._ranges(tel, detections) and self.legs and self._blocked_ahead(self.legs[0]):
+                    events.append("obstacle on the path: replanning")
+                    if not self._detour(self.legs[0], events):
+                        self._drop_leg(events)
+                    elif self.legs and self.legs[0].track is not None:
+                        new_path = self.legs[0].track.points
+                u, w, gain, ex, ey, started = self._follow(events)
+                if started is not None:
+                    new_path = started
+                if self._yield_to_others():
+                    u = w = 0.0
+        else:
+            self.metal_prev = tel.metal
         cmd = Command(robot=self.robot, tick=tel.tick, u_mps=float(u), w_radps=float(w))
-        hx, hy = o.h
-        pose = Pose(
-            robot=self.robot, tick=tel.tick, stamp_s=tel.stamp_s, x=o.x, y=o.y, phi=o.phi, sigma_m=o.sigma_m,
-            metal=tel.metal, sweeping=False,
-        )
-        trace = Trace(
-            robot=self.robot, tick=tel.tick, stamp_s=tel.stamp_s, u_cmd=float(u), w_cmd=float(w), u_meas=o.u_mps,
-            w_meas=o.w_radps, gain=float(gain), ex_m=float(ex), ey_m=float(ey), wheel_l_radps=tel.wheel_l_radps,
-            wheel_r_radps=tel.wheel_r_radps,
-        )
-        _ = hx, hy
+        o = self.odom
+        pose = Pose(robot=self.robot, tick=tel.tick, stamp_s=tel.stamp_s, x=o.x, y=o.y, phi=o.phi,
+                    sigma_m=o.sigma_m, metal=tel.metal, sweeping=moving)
+        trace = Trace(robot=self.robot, tick=tel.tick, stamp_s=tel.stamp_s, u_cmd=float(u), w_cmd=float(w),
+                      u_meas=o.u_mps, w_meas=o.w_radps, gain=float(gain), ex_m=float(ex), ey_m=float(ey),
+                      wheel_l_radps=tel.wheel_l_radps, wheel_r_radps=tel.wheel_r_radps)
         changed = before != (self.state, self.task_state, self.link_ok)
-        return TickResult(command=cmd, pose=pose, trace=trace, status_changed=changed, events=events)
+        return TickResult(command=cmd, pose=pose, trace=trace, status_changed=changed, events=events,
+                          detections=detections, path=new_path)
+
+    def _back_off(self, events: list[str]) -> tuple[float, float]:
+        """Reverse straight back (over the ground the detector just swept) until the body clears the mine."""
+        assert self.backoff is not None
+        mx, my = self.backoff
+        o = self.odom
+        clear = self.grid.inflation_m + self.profile.keepout_radius_m + 2 * self.grid.cell_m
+        self.backoff_ticks += 1
+        if math.hypot(o.x - mx, o.y - my) >= clear or self.backoff_ticks > 40:
+            self.backoff = None
+            events.append("backed off; replanning around the mine")
+            return 0.0, 0.0
+        return limit_wheels(-0.5 * self.safe_speed, 0.0, self.profile)
+
+    def _drop_leg(self, events: list[str]) -> None:
+        if self.legs:
+            leg = self.legs.popleft()
+            # a lane's own transit failing means the lane cannot be reached: drop it too
+            if leg.kind == "transit" and self.legs and self.legs[0].lane == leg.lane and leg.lane >= 0:
+                self.legs.popleft()
+                self.lanes_skipped += 1
+        self._maybe_finish(events)
+
+    def _maybe_finish(self, events: list[str]) -> None:
+        if not self.legs and self.state == "moving":
+            self.state = "done"
+            self.task_state = "done"
+            if self.task is not None and self.task.kind in ("navigate", "explore", "home"):
+                self.goals_reached += 1
+                events.append(f"goal {self.task.goal} reached")
+            else:
+                events.append(f"task {self.task.task_id if self.task else ''} done")
+
+    def _follow(self, events: list[str]):
+        """Run the path controller on the current leg; start the next legs as they come."""
+        started = None
+        for _ in range(4):  # a few legs may finish in one tick (e.g. zero-length transits)
+            if not self.legs:
+                self._maybe_finish(events)
+                return 0.0, 0.0, 0.0, 0.0, 0.0, started
+            leg = self.legs[0]
+            if leg.track is None:
+                hx, hy = self.odom.h
+                if leg.kind == "transit" and math.hypot(leg.target[0] - hx, leg.target[1] - hy) < 0.01:
+                    self.legs.popleft()
+                    continue
+                if not self._start_leg(leg, events):
+                    self._drop_leg(events)
+                    continue
+                started = leg.track.points if leg.track is not None else None
+            assert leg.track is not None
+            o = self.odom
+            if not leg.aligned:
+                turn = self._align(leg)
+                if turn is not None:
+                    return 0.0, turn, 0.0, 0.0, 0.0, started
+                leg.aligned = True
+            tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
+            out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
+                            max_speed_mps=leg.speed_mps, tolerance_m=tol)
+            leg.progress_m = out.progress_m
+            if out.done or (out.at_end and out.error_m <= tol):
+                self.legs.popleft()
+                if leg.kind == "lane" and (not self.legs or self.legs[0].lane != leg.lane):
+                    self.lanes_done += 1
+                continue
+            return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
+        return 0.0, 0.0, 0.0, 0.0, 0.0, started
+
+    def _align(self, leg: Leg) -> float | None:
+        """Turn on the spot first when the leg starts behind the robot (driving h backwards is unstable and
+        would put the body ahead of the detector). None when aligned."""
+        assert leg.track is not None
+        o = self.odom
+        tr = leg.track
+        tx, ty, _, _ = tr.locate(min(leg.progress_m + 2 * self.profile.detector_offset_m, tr.length_m))
+        hx, hy = o.h
+        if math.hypot(tx - hx, ty - hy) < 0.01:
+            return None
+        err = float(wrap_angle(math.atan2(ty - o.y, tx - o.x) - o.phi))
+        if abs(err) < self.profile.align_threshold_rad and not leg.turning:
+            return None
+        if abs(err) < math.radians(20):
+            leg.turning = False
+            return None
+        leg.turning = True
+        w = max(-2.0, min(2.0, 3.0 * err))
+        return limit_wheels(0.0, w, self.profile)[1]
 
     def status(self, outbox: int = 0) -> Status:
         return Status(

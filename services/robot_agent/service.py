@@ -4,46 +4,84 @@ from __future__ import annotations
 
 import logging
 import signal
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 from services.robot_agent.agent import AgentCore
 from services.robot_agent.links import Link, open_link
+from services.robot_agent.outbox import Outbox
 from shared.bus import Bus, ZenohOptions
-from shared.messages import Event, Task, Telemetry
+from shared.messages import Detection, DetectionAck, Event, MapUpdate, PathMsg, Pose, Task, Telemetry
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.agent")
 
 
 class AgentService:
-    def __init__(self, bus: Bus, scenario: Scenario, robot_id: str, *, link: Link | None = None):
+    def __init__(self, bus: Bus, scenario: Scenario, robot_id: str, *, state_dir: str | Path | None = None,
+                 link: Link | None = None):
         self.bus = bus
         self.keys = bus.keys
         spec = scenario.robot(robot_id)
         self.profile = scenario.profile(spec)
-        self.core = AgentCore(spec, self.profile, scenario)
         self.robot = robot_id
+        # without a state dir nothing is resumed (a fresh one per process); with one, a restarted agent goes on
+        # from its saved pose and re-sends what was never acknowledged
+        state_dir = Path(state_dir) if state_dir else Path(tempfile.mkdtemp(prefix=f"swarm-agent-{robot_id}-"))
+        state_dir.mkdir(parents=True, exist_ok=True)
+        self.outbox = Outbox(state_dir / f"agent-{robot_id}.sqlite", robot_id)
+        saved = self.outbox.load_pose()
+        if saved is not None:
+            log.info("%s: resuming from the saved pose %s and %d unacknowledged detections", robot_id, saved[:3],
+                     len(self.outbox))
+        self.core = AgentCore(spec, self.profile, scenario, pose=saved[:3] if saved else None,
+                              distance_m=saved[3] if saved else 0.0)
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.last_tick_wall = time.monotonic()
         self.last_status_s = -1e9
         self.link = link or open_link(spec.link, bus, robot_id, self.profile)
-        bus.subscribe(self.keys.robot(robot_id, "task"), Task, self._on_task)
-        bus.token(self.keys.alive_robot(robot_id))
+        k = self.keys
+        bus.subscribe(k.robot(robot_id, "task"), Task, self._on_task)
+        bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
+        bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
+        bus.subscribe(k.map_update, MapUpdate, self._on_map)
+        bus.token(k.alive_robot(robot_id))
 
+    # -- bus events -------------------------------------------------------------------------------------------
     def _on_task(self, task: Task, key: str) -> None:
         with self.lock:
             if task.robot != self.robot:
                 self.bus.stats.rejected[key] += 1
                 return
             fresh = self.core.on_task(task)
-            status = self.core.status()
+            status = self.core.status(len(self.outbox))
         # re-sent tasks are acknowledged again, so a lost Status does not leave the coordinator re-sending
         self.bus.put(self.keys.robot(self.robot, "status"), status)
         if fresh:
-            log.info("%s: task %s (%s)", self.robot, task.task_id, task.kind)
+            log.info("%s: task %s (%s, %d lanes)", self.robot, task.task_id, task.kind, len(task.lanes))
 
+    def _on_ack(self, ack: DetectionAck, key: str) -> None:
+        if ack.robot != self.robot:
+            self.bus.stats.rejected[key] += 1
+            return
+        self.outbox.ack(ack.seq)
+
+    def _on_pose(self, pose: Pose, key: str) -> None:
+        if pose.robot == self.robot:
+            return
+        with self.lock:
+            self.core.on_other_pose(pose.robot, pose.x, pose.y, pose.phi, pose.stamp_s)
+
+    def _on_map(self, msg: MapUpdate, key: str) -> None:
+        with self.lock:
+            for m in msg.mines:
+                if m.status != "rejected":
+                    self.core.on_known_mine(m.x, m.y)
+
+    # -- ticks ------------------------------------------------------------------------------------------------
     def _on_telemetry(self, tel: Telemetry) -> None:
         with self.lock:
             self.last_tick_wall = time.monotonic()
@@ -51,15 +89,30 @@ class AgentService:
             status = None
             if res.status_changed or tel.stamp_s - self.last_status_s >= 1.0:
                 self.last_status_s = tel.stamp_s
-                status = self.core.status()
-        self.link.send(res.command)
+                status = self.core.status(len(self.outbox) + len(res.detections))
+            o = self.core.odom
+            task_id = self.core.task.task_id if self.core.task else ""
+        self.link.send(res.command)  # first: the robot waits for it
+        self.outbox.save_pose(o.x, o.y, o.phi, o.distance_m, task_id)
         k = self.keys
+        for d in res.detections:
+            det = self.outbox.add(lambda seq, d=d: Detection(
+                robot=self.robot, seq=seq, stamp_s=tel.stamp_s, kind=d.kind, x=d.x, y=d.y, size_m=d.size_m,
+                sigma_m=d.sigma_m))
+            log.info("%s: detection %d: %s at (%.3f, %.3f)", self.robot, det.seq, det.kind, det.x, det.y)
+        for det in self.outbox.due(time.monotonic()):
+            self.bus.put(k.robot(self.robot, "detection"), det)
         self.bus.put(k.robot(self.robot, "pose"), res.pose)
         self.bus.put(k.robot(self.robot, "trace"), res.trace)
+        if res.path is not None:
+            pts = tuple((float(x), float(y)) for x, y in res.path)
+            self.bus.put(k.robot(self.robot, "path"), PathMsg(robot=self.robot, stamp_s=tel.stamp_s,
+                                                               task_id=task_id, points=pts))
         if status is not None:
             self.bus.put(k.robot(self.robot, "status"), status)
         for text in res.events:
-            self.bus.put(k.event, Event(stamp_s=tel.stamp_s, source=self.robot, kind="agent", text=text,
+            log.info("%s: %s", self.robot, text)
+            self.bus.put(k.event, Event(stamp_s=tel.stamp_s, source=self.robot, kind="agent", text=text[:4000],
                                         robot=self.robot))
 
     def run(self) -> int:
@@ -69,17 +122,21 @@ class AgentService:
             with self.lock:
                 silent = time.monotonic() - self.last_tick_wall > timeout
                 changed = silent and self.core.on_link_lost()
-                status = self.core.status() if changed else None
+                status = self.core.status(len(self.outbox)) if changed else None
             if status is not None:
                 log.warning("%s: link silent for %.1f s", self.robot, timeout)
                 self.bus.put(self.keys.robot(self.robot, "status"), status)
+            if silent:  # no ticks drive the outbox now: keep re-sending from here
+                for det in self.outbox.due(time.monotonic()):
+                    self.bus.put(self.keys.robot(self.robot, "detection"), det)
         self.link.close()
+        self.outbox.close()
         return 0
 
 
-def run(options: ZenohOptions, scenario: Scenario, robot_id: str) -> int:
+def run(options: ZenohOptions, scenario: Scenario, robot_id: str, *, state_dir: str | Path | None = None) -> int:
     with Bus(options, name=f"agent-{robot_id}") as bus:
-        svc = AgentService(bus, scenario, robot_id)
+        svc = AgentService(bus, scenario, robot_id, state_dir=state_dir)
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: svc.stop.set())

@@ -1,0 +1,90 @@
+"""The agent's outbox: detections stay here (SQLite, on disk) until the coordinator acknowledges them.
+
+Also keeps the robot's last pose, so an agent restarted mid-mission (kill -9) goes on from where its robot is.
+Sequence numbers continue across restarts, so (robot, seq) stays unique.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from shared.messages import Detection
+
+BACKOFF_START_S = 0.5
+BACKOFF_MAX_S = 5.0
+
+
+@dataclass
+class Pending:
+    det: Detection
+    next_send_s: float
+    backoff_s: float
+
+
+class Outbox:
+    """Unacknowledged detections, persisted; `due(now)` gives those to (re)send, with exponential back-off."""
+
+    def __init__(self, path: str | Path, robot: str):
+        self.robot = robot
+        self.lock = threading.Lock()
+        self.db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.execute(
+            "CREATE TABLE IF NOT EXISTS outbox (seq INTEGER PRIMARY KEY, payload BLOB NOT NULL, acked INTEGER NOT NULL)"
+        )
+        self.db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
+                        "phi REAL, distance_m REAL, task_id TEXT)")
+        row = self.db.execute("SELECT COALESCE(MAX(seq), -1) FROM outbox").fetchone()
+        self.next_seq = int(row[0]) + 1
+        self.pending: dict[int, Pending] = {}
+        for seq, payload in self.db.execute("SELECT seq, payload FROM outbox WHERE acked = 0 ORDER BY seq"):
+            self.pending[seq] = Pending(Detection.decode(payload), 0.0, BACKOFF_START_S)
+
+    def add(self, make) -> Detection:
+        """Store a new detection built by `make(seq)`; it is due at once."""
+        with self.lock:
+            seq = self.next_seq
+            self.next_seq += 1
+            det = make(seq)
+            self.db.execute("INSERT INTO outbox (seq, payload, acked) VALUES (?, ?, 0)", (seq, det.encode()))
+            self.pending[seq] = Pending(det, 0.0, BACKOFF_START_S)
+            return det
+
+    def due(self, now_s: float) -> list[Detection]:
+        """Detections to send now; each one's next try backs off (0.5 s doubling to 5 s) until acknowledged."""
+        out = []
+        with self.lock:
+            for p in self.pending.values():
+                if p.next_send_s <= now_s:
+                    out.append(p.det)
+                    p.next_send_s = now_s + p.backoff_s
+                    p.backoff_s = min(BACKOFF_MAX_S, p.backoff_s * 2)
+        return out
+
+    def ack(self, seq: int) -> bool:
+        with self.lock:
+            if self.pending.pop(seq, None) is None:
+                return False
+            self.db.execute("UPDATE outbox SET acked = 1 WHERE seq = ?", (seq,))
+            return True
+
+    def __len__(self) -> int:
+        with self.lock:
+            return len(self.pending)
+
+    def save_pose(self, x: float, y: float, phi: float, distance_m: float, task_id: str) -> None:
+        with self.lock:
+            self.db.execute("INSERT OR REPLACE INTO pose (id, x, y, phi, distance_m, task_id) VALUES (0, ?, ?, ?, ?, ?)",
+                            (x, y, phi, distance_m, task_id))
+
+    def load_pose(self) -> tuple[float, float, float, float] | None:
+        row = self.db.execute("SELECT x, y, phi, distance_m FROM pose WHERE id = 0").fetchone()
+        return None if row is None else (float(row[0]), float(row[1]), float(row[2]), float(row[3]))
+
+    def close(self) -> None:
+        with self.lock:
+            self.db.close()
