@@ -1,0 +1,139 @@
+"""Work packages to robots by travel cost: one optimal batch (scipy's linear_sum_assignment), then incremental.
+
+Pure functions on arrays plus `Allocator`, a small in-memory record of who has which package (the service
+persists it through the store). Costs are metres (or seconds: any additive unit, as long as it is consistent).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from services.coordinator.lanes import WorkPackage
+
+CostFn = Callable[[np.ndarray, Sequence[WorkPackage]], np.ndarray]
+"""cost(robot_xy (R, 2), packages) -> (R, P) array; the lead passes planner estimates here."""
+
+
+def euclidean_cost(robot_xy: np.ndarray, packages: Sequence[WorkPackage]) -> np.ndarray:
+    """Default cost: straight line from the robot to the package start, plus the package's own length."""
+    r = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
+    if not packages:
+        return np.zeros((len(r), 0))
+    starts = np.array([p.start for p in packages], dtype=float)
+    own = np.array([p.length_m for p in packages], dtype=float)
+    return np.hypot(r[:, None, 0] - starts[None, :, 0], r[:, None, 1] - starts[None, :, 1]) + own[None, :]
+
+
+def assign_batch(cost: np.ndarray) -> dict[int, int]:
+    """Minimum-total-cost assignment of at most one package per robot: {robot index: package index}.
+
+    With fewer packages than robots, some robots get none; infinite costs mean "impossible" and are never used.
+    """
+    c = np.asarray(cost, dtype=float)
+    if c.size == 0:
+        return {}
+    finite = np.isfinite(c)
+    big = (np.abs(c[finite]).max() + 1.0) * (c.shape[0] + c.shape[1]) if finite.any() else 1.0
+    rows, cols = linear_sum_assignment(np.where(finite, c, big))
+    return {int(r): int(k) for r, k in zip(rows, cols, strict=True) if finite[r, k]}
+
+
+def cheapest(cost_row: np.ndarray, available: np.ndarray | None = None) -> int | None:
+    """Index of the cheapest available package for one robot, None if there is none."""
+    c = np.asarray(cost_row, dtype=float).copy()
+    if available is not None:
+        c[~np.asarray(available, dtype=bool)] = np.inf
+    if c.size == 0 or not np.isfinite(c).any():
+        return None
+    return int(np.argmin(c))
+
+
+@dataclass
+class Allocator:
+    """Packages and their owners. States: open, assigned, done, dropped (replaced by split packages)."""
+
+    packages: dict[int, WorkPackage] = field(default_factory=dict)
+    state: dict[int, str] = field(default_factory=dict)
+    owner: dict[int, str] = field(default_factory=dict)
+    cost_fn: CostFn = euclidean_cost
+
+    def add(self, packages: Sequence[WorkPackage]) -> None:
+        for p in packages:
+            if p.package_id in self.packages:
+                raise ValueError(f"duplicate package id {p.package_id}")
+            self.packages[p.package_id] = p
+            self.state[p.package_id] = "open"
+
+    def next_id(self) -> int:
+        return max(self.packages, default=-1) + 1
+
+    def open_ids(self) -> list[int]:
+        return sorted(k for k, s in self.state.items() if s == "open")
+
+    def held_by(self, robot: str) -> int | None:
+        for k, r in self.owner.items():
+            if r == robot and self.state[k] == "assigned":
+                return k
+        return None
+
+    def remaining(self) -> int:
+        """Packages not done (open or assigned)."""
+        return sum(1 for s in self.state.values() if s in ("open", "assigned"))
+
+    def assign_all(self, robots: dict[str, tuple[float, float]]) -> dict[str, int]:
+        """Batch: every idle robot (holding nothing) gets one open package, minimum total cost."""
+        idle = [r for r in sorted(robots) if self.held_by(r) is None]
+        ids = self.open_ids()
+        if not idle or not ids:
+            return {}
+        xy = np.array([robots[r] for r in idle], dtype=float)
+        pk = [self.packages[k] for k in ids]
+        got = assign_batch(self.cost_fn(xy, pk))
+        out = {}
+        for ri, ki in got.items():
+            out[idle[ri]] = ids[ki]
+            self._give(idle[ri], ids[ki])
+        return out
+
+    def on_finished(self, robot: str, xy: tuple[float, float], package_id: int | None = None) -> int | None:
+        """The robot finished its package (or asks for work): mark it done, give it the cheapest open one."""
+        pid = package_id if package_id is not None else self.held_by(robot)
+        if pid is not None and self.owner.get(pid) == robot:
+            self.state[pid] = "done"
+        return self.give_next(robot, xy)
+
+    def give_next(self, robot: str, xy: tuple[float, float]) -> int | None:
+        held = self.held_by(robot)
+        if held is not None:
+            return held
+        ids = self.open_ids()
+        if not ids:
+            return None
+        cost = self.cost_fn(np.array([xy], dtype=float), [self.packages[k] for k in ids])[0]
+        k = cheapest(cost)
+        if k is None:
+            return None
+        self._give(robot, ids[k])
+        return ids[k]
+
+    def on_lost(self, robot: str) -> list[int]:
+        """A robot gone: its unfinished package goes back to the pool (returned ids)."""
+        back = [k for k, r in self.owner.items() if r == robot and self.state[k] == "assigned"]
+        for k in back:
+            self.state[k] = "open"
+            del self.owner[k]
+        return back
+
+    def replace(self, package_id: int, new: Sequence[WorkPackage]) -> None:
+        """Swap one package for others (its lanes were split by an obstacle); the old one is dropped."""
+        self.state[package_id] = "dropped"
+        self.owner.pop(package_id, None)
+        self.add(new)
+
+    def _give(self, robot: str, pid: int) -> None:
+        self.state[pid] = "assigned"
+        self.owner[pid] = robot

@@ -1,0 +1,181 @@
+"""The coverage grid: which cells of the field a detector footprint has swept, from the robots' h positions.
+
+Pure numpy. Cell (i, j) has its centre at (x0 + (j + 0.5) cell, y0 + (i + 0.5) cell); row 0 is the lowest y.
+A cell is swept when its centre comes within the footprint radius of the segment between two consecutive
+reported positions of h, so a fast robot leaves no gaps between its poses.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+
+def mark_segments(
+    grid: np.ndarray, origin: tuple[float, float], cell_m: float, segments: np.ndarray, radius_m: float
+) -> int:
+    """Set True in `grid` every cell whose centre is within radius_m of one of the segments.
+
+    segments: (N, 4) array of (x0, y0, x1, y1), metres. Long segments are cut in pieces no longer than the
+    footprint radius, so every piece fits one fixed stencil and the whole batch is one vectorised pass.
+    Returns the number of cells newly set.
+    """
+    seg = np.asarray(segments, dtype=float).reshape(-1, 4)
+    if seg.size == 0:
+        return 0
+    rows, cols = grid.shape
+    piece = max(radius_m, cell_m)
+    lengths = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+    n_pieces = np.maximum(1, np.ceil(lengths / piece).astype(np.int64))
+    if n_pieces.max() > 1:
+        idx = np.repeat(np.arange(len(seg)), n_pieces)
+        k = np.arange(idx.size) - np.repeat(np.cumsum(n_pieces) - n_pieces, n_pieces)
+        t0 = k / n_pieces[idx]
+        t1 = (k + 1) / n_pieces[idx]
+        s = seg[idx]
+        dx, dy = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
+        seg = np.column_stack([s[:, 0] + t0 * dx, s[:, 1] + t0 * dy, s[:, 0] + t1 * dx, s[:, 1] + t1 * dy])
+    ox, oy = origin
+    # stencil around each piece's midpoint cell: reaches half a piece plus the radius, plus one cell of rounding
+    half = int(math.ceil((piece / 2 + radius_m) / cell_m)) + 1
+    off = np.arange(-half, half + 1)
+    mx = (seg[:, 0] + seg[:, 2]) / 2
+    my = (seg[:, 1] + seg[:, 3]) / 2
+    cj = np.floor((mx - ox) / cell_m).astype(np.int64)
+    ci = np.floor((my - oy) / cell_m).astype(np.int64)
+    total_new = 0
+    # chunks bound the memory of the (pieces x stencil) temporaries
+    chunk = max(1, 200_000 // (len(off) ** 2))
+    for s0 in range(0, len(seg), chunk):
+        sl = slice(s0, s0 + chunk)
+        jj = cj[sl, None, None] + off[None, None, :]
+        ii = ci[sl, None, None] + off[None, :, None]
+        px = ox + (jj + 0.5) * cell_m
+        py = oy + (ii + 0.5) * cell_m
+        d2 = _seg_dist2(px, py, seg[sl])
+        hit = (d2 <= radius_m * radius_m + 1e-12) & (ii >= 0) & (ii < rows) & (jj >= 0) & (jj < cols)
+        ii_b, jj_b = np.broadcast_arrays(ii, jj)
+        flat = ii_b[hit] * cols + jj_b[hit]
+        if flat.size:
+            flat = np.unique(flat)
+            g = grid.reshape(-1)
+            total_new += int((~g[flat]).sum())
+            g[flat] = True
+    return total_new
+
+
+def _seg_dist2(px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """Squared distance from points (N, A, B) to the N segments."""
+    ax, ay, bx, by = (seg[:, k, None, None] for k in range(4))
+    ex, ey = bx - ax, by - ay
+    l2 = ex * ex + ey * ey
+    t = np.where(l2 > 0, ((px - ax) * ex + (py - ay) * ey) / np.where(l2 > 0, l2, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    qx = px - (ax + t * ex)
+    qy = py - (ay + t * ey)
+    return qx * qx + qy * qy
+
+
+class CoverageGrid:
+    """Swept cells of a field; coverage counts only the `free_mask` cells (the reachable free field)."""
+
+    def __init__(
+        self,
+        bounds: tuple[float, float, float, float],
+        cell_m: float,
+        free_mask: np.ndarray | None = None,
+        *,
+        max_gap_m: float = 0.2,
+    ):
+        self.bounds = tuple(float(b) for b in bounds)
+        self.cell_m = float(cell_m)
+        x0, y0, x1, y1 = self.bounds
+        self.origin = (x0, y0)
+        self.rows = int(round((y1 - y0) / cell_m))
+        self.cols = int(round((x1 - x0) / cell_m))
+        self.swept = np.zeros((self.rows, self.cols), dtype=bool)
+        self.free = (
+            np.ones_like(self.swept) if free_mask is None else np.asarray(free_mask, dtype=bool).copy()
+        )
+        if self.free.shape != self.swept.shape:
+            raise ValueError(f"free_mask shape {self.free.shape} != grid {self.swept.shape}")
+        self.max_gap_m = max_gap_m  # two consecutive poses further apart are not joined by a swept segment
+        self._last: dict[str, tuple[float, float]] = {}
+
+    def set_free(self, free_mask: np.ndarray) -> None:
+        """Replace the cells that count (e.g. after an obstacle was found)."""
+        self.free = np.asarray(free_mask, dtype=bool).copy()
+
+    def mark_path(self, xs, ys, radius_m: float) -> int:
+        """Mark the footprint along a polyline of h positions (metres); returns newly swept cells."""
+        xs = np.asarray(xs, dtype=float).ravel()
+        ys = np.asarray(ys, dtype=float).ravel()
+        if xs.size == 0:
+            return 0
+        if xs.size == 1:
+            seg = np.array([[xs[0], ys[0], xs[0], ys[0]]])
+        else:
+            seg = np.column_stack([xs[:-1], ys[:-1], xs[1:], ys[1:]])
+            far = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) > self.max_gap_m
+            if far.any():  # a jump: mark both ends, not the ground between them
+                ends = np.column_stack([seg[far, 2], seg[far, 3], seg[far, 2], seg[far, 3]])
+                seg = np.vstack([seg[~far], ends, [[xs[0], ys[0], xs[0], ys[0]]]])
+        return mark_segments(self.swept, self.origin, self.cell_m, seg, radius_m)
+
+    def mark_segments(self, segments: np.ndarray, radius_m: float) -> int:
+        return mark_segments(self.swept, self.origin, self.cell_m, segments, radius_m)
+
+    def on_pose(self, robot: str, x: float, y: float, radius_m: float, sweeping: bool = True) -> int:
+        """One reported position of h: marks the segment from this robot's previous one (if sweeping)."""
+        prev = self._last.get(robot)
+        self._last[robot] = (x, y)
+        if not sweeping:
+            return 0
+        if prev is None or math.hypot(x - prev[0], y - prev[1]) > self.max_gap_m:
+            prev = (x, y)
+        return mark_segments(
+            self.swept, self.origin, self.cell_m, np.array([[prev[0], prev[1], x, y]]), radius_m
+        )
+
+    def forget(self, robot: str) -> None:
+        """A robot gone: its next pose starts a new path."""
+        self._last.pop(robot, None)
+
+    @property
+    def free_cells(self) -> int:
+        return int(self.free.sum())
+
+    def coverage(self) -> float:
+        """Share (0..1) of the counted cells that have been swept."""
+        n = self.free_cells
+        return float((self.swept & self.free).sum()) / n if n else 1.0
+
+    def gap_mask(self) -> np.ndarray:
+        return self.free & ~self.swept
+
+    def gaps(self, min_cells: int = 1) -> list[np.ndarray]:
+        """Connected components (8-neighbour) of counted, never-swept cells, as (K, 2) arrays of (row, col)."""
+        lab, n = ndimage.label(self.gap_mask(), structure=np.ones((3, 3), dtype=bool))
+        if n == 0:
+            return []
+        idx = ndimage.value_indices(lab, ignore_value=0)
+        return [np.column_stack(v) for _, v in sorted(idx.items()) if v[0].size >= min_cells]
+
+    def gaps_to_mask(self, min_cells: int = 1) -> np.ndarray:
+        """The gap cells of components with at least min_cells cells (tiny specks are left out)."""
+        m = np.zeros_like(self.swept)
+        for comp in self.gaps(min_cells):
+            m[comp[:, 0], comp[:, 1]] = True
+        return m
+
+    def to_bytes(self) -> bytes:
+        """The swept grid as uint8 (1 = swept), row 0 = lowest y, for MapSnapshot.coverage_grid."""
+        return self.swept.astype(np.uint8).tobytes()
+
+    def load_bytes(self, data: bytes) -> None:
+        arr = np.frombuffer(data, dtype=np.uint8)
+        if arr.size != self.rows * self.cols:
+            raise ValueError(f"coverage blob has {arr.size} cells, grid has {self.rows * self.cols}")
+        self.swept = arr.reshape(self.rows, self.cols).astype(bool)

@@ -1,0 +1,84 @@
+"""Allocation: the batch is optimal (checked by brute force), and no robot idles while work remains."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.coordinator.allocation import Allocator, assign_batch, cheapest, euclidean_cost
+from services.coordinator.lanes import Lane, WorkPackage
+
+
+def brute_force(cost: np.ndarray) -> float:
+    """Minimum total cost over every way to give min(R, P) robots distinct packages."""
+    r, p = cost.shape
+    best = np.inf
+    if r <= p:
+        for perm in itertools.permutations(range(p), r):
+            best = min(best, sum(cost[i, perm[i]] for i in range(r)))
+    else:
+        for perm in itertools.permutations(range(r), p):
+            best = min(best, sum(cost[perm[k], k] for k in range(p)))
+    return best
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 5), st.integers(1, 6), st.integers(0, 2**32 - 1))
+def test_batch_is_optimal(n_robots, n_packages, seed):
+    cost = np.random.default_rng(seed).uniform(0, 10, (n_robots, n_packages))
+    got = assign_batch(cost)
+    assert len(got) == min(n_robots, n_packages)
+    assert len(set(got.values())) == len(got)  # each package at most once
+    total = sum(cost[r, k] for r, k in got.items())
+    assert abs(total - brute_force(cost)) < 1e-9
+
+
+def test_infinite_cost_never_used():
+    cost = np.array([[np.inf, 1.0], [np.inf, 2.0]])
+    got = assign_batch(cost)
+    assert got in ({0: 1}, {1: 1})
+    assert cheapest(np.array([np.inf, np.inf])) is None
+
+
+def package(pid, x, y, length=1.0):
+    return WorkPackage(pid, (Lane(x, y, x + length, y),))
+
+
+def test_default_cost_is_distance_plus_length():
+    c = euclidean_cost(np.array([[0.0, 0.0]]), [package(0, 3.0, 4.0, length=2.0)])
+    assert abs(c[0, 0] - 7.0) < 1e-12
+
+
+def test_incremental_no_robot_idles_and_lost_work_returns():
+    rng = np.random.default_rng(1)
+    alloc = Allocator()
+    alloc.add([package(k, *rng.uniform(0, 2, 2)) for k in range(9)])
+    robots = {"r1": (0.0, 0.0), "r2": (1.0, 1.0), "r3": (2.0, 2.0)}
+    first = alloc.assign_all(robots)
+    assert set(first) == set(robots) and len(set(first.values())) == 3
+    # r3 disappears: its package is open again, and the others take everything between them
+    back = alloc.on_lost("r3")
+    assert back == [first["r3"]]
+    done: list[int] = []
+    holders = {"r1": first["r1"], "r2": first["r2"]}
+    while holders:
+        robot = min(holders)  # whoever finishes first
+        done.append(holders[robot])
+        nxt = alloc.on_finished(robot, alloc.packages[holders[robot]].end)
+        if nxt is None:
+            del holders[robot]
+            assert alloc.open_ids() == []  # a robot is left without work only when no open work remains
+        else:
+            holders[robot] = nxt
+    assert sorted(done) == list(range(9))
+    assert alloc.remaining() == 0
+
+
+def test_replace_drops_split_package():
+    alloc = Allocator()
+    alloc.add([package(0, 0, 0)])
+    alloc.replace(0, [package(1, 0, 0, 0.4), package(2, 0.6, 0, 0.4)])
+    assert alloc.open_ids() == [1, 2] and alloc.remaining() == 2

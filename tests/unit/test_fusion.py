@@ -1,0 +1,162 @@
+"""Mine map: idempotent on (robot, seq); a mine seen twice is confirmed near its true place; false alarms are
+rejected by a second look; obstacle reports merge; the map survives serialisation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.coordinator.fusion import DetectorModel, MineMap
+from services.coordinator.lanes import LaneParams, LanePlanner, confirm_lane
+from shared.kinematics import RobotProfile
+from shared.messages import MineRecord
+
+PROFILE = RobotProfile()
+DET = DetectorModel.from_profile(PROFILE)
+BOUNDS = (0.0, 0.0, 1.0, 1.0)
+PLANNER = LanePlanner(BOUNDS, 0.01, [], LaneParams.from_profile(PROFILE, 0.01))
+
+
+def new_map() -> MineMap:
+    return MineMap(BOUNDS, 0.01, DET)
+
+
+def sweep(m, rng, robot, seq, lane, mines, heading, false_alarms=True):
+    """A simulated detector along a lane (per-reading model of SPEC 1); the robot stops at its first hit."""
+    x0, y0, x1, y1 = lane
+    length = math.hypot(x1 - x0, y1 - y0)
+    pd_r, pf_r = DET.reading_probs()
+    for k in range(int(length / DET.step_m) + 2):
+        t = min(k * DET.step_m, length) / length
+        x, y = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+        seen = any(math.hypot(x - a, y - b) <= DET.radius_m and rng.random() < pd_r for a, b in mines)
+        if seen or (false_alarms and rng.random() < pf_r):
+            m.add_detection(robot, seq, "metal", x, y, heading_rad=heading)
+            return seq + 1
+        m.add_miss(x, y)
+    return seq
+
+
+def second_look(m, rng, cand, mines, seq=0):
+    """Another robot approaches the candidate from both sides across the first heading (half passes)."""
+    for heading in (math.pi / 2, -math.pi / 2):
+        lane = confirm_lane(PLANNER, cand.x, cand.y, heading)
+        before = seq
+        seq = sweep(m, rng, "r2", seq, lane.as_tuple(), mines, heading)
+        if seq != before:
+            break
+    return seq
+
+
+detections = st.lists(
+    st.tuples(
+        st.sampled_from(["r1", "r2", "r3"]),
+        st.integers(0, 6),
+        st.sampled_from(["metal", "obstacle"]),
+        st.floats(0.0, 1.0),
+        st.floats(0.0, 1.0),
+        st.floats(0.0, 0.2),
+    ),
+    max_size=25,
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(detections)
+def test_duplicate_robot_seq_is_a_no_op(dets):
+    a, b = new_map(), new_map()
+    firsts = {}
+    for robot, seq, kind, x, y, size in dets:
+        new = a.add_detection(robot, seq, kind, x, y, size)
+        assert new == ((robot, seq) not in firsts)
+        firsts.setdefault((robot, seq), (robot, seq, kind, x, y, size))
+        before = a.logodds.copy()
+        assert a.add_detection(robot, seq, kind, x, y, size) is False  # immediately replayed: nothing changes
+        assert np.array_equal(before, a.logodds)
+    for d in firsts.values():
+        b.add_detection(*d)
+    assert np.array_equal(a.logodds, b.logodds)
+    assert a.mine_records() == b.mine_records()
+    assert a.obstacle_records() == b.obstacle_records()
+
+
+def test_mine_seen_twice_is_confirmed_near_true_position():
+    rng = np.random.default_rng(3)
+    confirmed, errors, trials = 0, [], 200
+    for _ in range(trials):
+        m = new_map()
+        mine = (0.5 + rng.uniform(-0.01, 0.01), 0.5 + rng.uniform(-0.8, 0.8) * DET.radius_m)
+        seq = sweep(m, rng, "r1", 0, (0.2, 0.5, 0.8, 0.5), [mine], 0.0)
+        open_ = m.needs_look()
+        if not open_:
+            continue
+        assert all(r.status == "candidate" for r in m.mine_records())  # one look never confirms
+        second_look(m, rng, open_[0], [mine], seq)
+        good = [r for r in m.mine_records() if r.status == "confirmed"]
+        if good:
+            confirmed += 1
+            errors.append(min(math.hypot(r.x - mine[0], r.y - mine[1]) for r in good))
+    # pd 0.9 for the first pass and about as much for the second look
+    assert confirmed / trials >= 0.65
+    assert float(np.median(errors)) < 0.02
+
+
+def test_false_alarms_rejected_by_second_look():
+    rng = np.random.default_rng(4)
+    outcomes = []
+    for _ in range(200):
+        m = new_map()
+        # a first pass along y = 0.5 whose detector raised false alarms at 0.05/m (no mine in the field)
+        seq = 0
+        while seq == 0:
+            m = new_map()
+            seq = sweep(m, rng, "r1", 0, (0.15, 0.5, 0.85, 0.5), [], 0.0)
+        cand = m.needs_look()[0]
+        second_look(m, rng, cand, [], seq)
+        outcomes.append(m.mine_records()[0].status)
+    assert outcomes.count("rejected") / len(outcomes) >= 0.9
+    assert outcomes.count("confirmed") / len(outcomes) <= 0.05
+
+
+def test_two_robots_hitting_confirm_and_serialisation_round_trip():
+    m = new_map()
+    m.add_detection("r1", 1, "metal", 0.50, 0.50, heading_rad=0.0)
+    m.add_detection("r1", 2, "metal", 0.505, 0.50, heading_rad=0.1)  # same robot, same heading: same look
+    (rec,) = m.mine_records()
+    assert rec.status == "candidate" and rec.hits == 2
+    m.add_detection("r2", 1, "metal", 0.51, 0.51, heading_rad=math.pi / 2)
+    (rec,) = m.mine_records()
+    assert isinstance(rec, MineRecord) and rec.status == "confirmed" and rec.probability > 0.95
+    blob = m.to_bytes()
+    back = MineMap.from_bytes(blob, BOUNDS, 0.01, DET)
+    assert back.mine_records() == m.mine_records()
+    assert back.add_detection("r2", 1, "metal", 0.51, 0.51) is False
+    grid = np.frombuffer(m.probability_bytes(), dtype=np.uint8).reshape(m.rows, m.cols)
+    assert grid.max() == 255 and grid.min() < 5
+
+
+def test_obstacle_reports_merge():
+    m = new_map()
+    m.add_detection("r1", 1, "obstacle", 0.30, 0.30, 0.04)
+    m.add_detection("r2", 1, "obstacle", 0.33, 0.31, 0.04)  # the same rock seen by another robot
+    m.add_detection("r1", 2, "obstacle", 0.80, 0.80, 0.04)  # another rock
+    recs = m.obstacle_records()
+    assert len(recs) == 2
+    near = min(recs, key=lambda r: r.x)
+    assert abs(near.x - 0.315) < 1e-9 and near.radius_m >= 0.035
+    shapes = m.pop_changed_obstacles()
+    assert len(shapes) == 2 and m.pop_changed_obstacles() == []
+
+
+def test_batch_readings_match_single_readings():
+    rng = np.random.default_rng(5)
+    xs, ys = rng.uniform(-0.05, 1.05, 300), rng.uniform(-0.05, 1.05, 300)
+    steps = rng.uniform(0.0, 0.03, 300)
+    a, b = new_map(), new_map()
+    for x, y, s in zip(xs, ys, steps, strict=True):
+        a.add_miss(float(x), float(y), float(s))
+    b.add_readings(xs, ys, False, steps)
+    assert np.allclose(a.logodds, b.logodds)

@@ -1,0 +1,112 @@
+"""Lanes: their footprints cover the reachable free field, and the body never touches a known obstacle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.coordinator.lanes import (
+    Lane,
+    LaneParams,
+    LanePlanner,
+    confirm_lane,
+    footprint_mask,
+    split_lanes,
+)
+from shared.geometry import Circle, Polygon, Rect
+from shared.kinematics import RobotProfile
+from shared.scenario import load_scenario
+
+PROFILE = RobotProfile()
+PARAMS = LaneParams.from_profile(PROFILE, lane_overlap_m=0.01)
+
+
+def body_clearance(planner: LanePlanner, lane: Lane, step_m: float = 0.001) -> float:
+    """Smallest distance from the body disc to an obstacle or the border along a lane (exact geometry)."""
+    n = max(2, int(math.ceil(lane.length_m / step_m)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    hx = lane.x0 + t * (lane.x1 - lane.x0)
+    hy = lane.y0 + t * (lane.y1 - lane.y0)
+    h = lane.heading_rad
+    ax, ay = hx - PARAMS.detector_offset_m * math.cos(h), hy - PARAMS.detector_offset_m * math.sin(h)
+    return float(planner.clearance(ax, ay).min()) - PARAMS.body_radius_m
+
+
+def coverage_of(plan, planner) -> float:
+    fp = footprint_mask(plan.lanes, planner.bounds, planner.cell_m, PARAMS.detector_radius_m)
+    return float((fp & plan.reachable).sum()) / float(plan.reachable.sum())
+
+
+def test_default_scenario_lanes_cover_reachable_field_and_keep_body_clear():
+    sc = load_scenario(None)
+    planner = LanePlanner(sc.field.bounds, sc.field.cell, sc.known_obstacles, PARAMS)
+    plan = planner.plan(len(sc.robots))
+    assert coverage_of(plan, planner) >= 0.99
+    assert min(body_clearance(planner, ln) for ln in plan.lanes) >= 0.0
+    # the exclusion is reported and modest: the two border bands along the lanes plus slivers by obstacles
+    assert 0 < plan.report["unreachable_m2"] < 0.1 * plan.report["free_m2"]
+    assert len(plan.packages) >= len(sc.robots)
+    # every lane is used exactly once
+    assert sum(len(p.lanes) for p in plan.packages) == plan.report["lanes"]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_fields(seed):
+    rng = np.random.default_rng(seed)
+    w, h = rng.uniform(1.0, 2.5), rng.uniform(0.8, 2.0)
+    obstacles = []
+    for _ in range(rng.integers(1, 6)):
+        kind = rng.integers(3)
+        x, y = rng.uniform(0.2, w - 0.2), rng.uniform(0.2, h - 0.2)
+        if kind == 0:
+            obstacles.append(Circle(x, y, rng.uniform(0.03, 0.12), known=True))
+        elif kind == 1:
+            obstacles.append(Rect(x, y, rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3), known=True))
+        else:
+            obstacles.append(Polygon(((x, y), (x + 0.15, y), (x + 0.05, y + 0.12)), known=True))
+    planner = LanePlanner((0.0, 0.0, w, h), 0.01, obstacles, PARAMS)
+    plan = planner.plan(int(rng.integers(1, 8)))
+    assert plan.uncoverable_cells == 0
+    assert coverage_of(plan, planner) >= 0.99
+    assert min(body_clearance(planner, ln) for ln in plan.lanes) >= 0.0
+
+
+def test_lanes_along_longer_side():
+    planner = LanePlanner((0.0, 0.0, 0.8, 1.6), 0.01, [], PARAMS)
+    plan = planner.plan(2)
+    assert planner.axis == "y"
+    assert all(abs(ln.x1 - ln.x0) < 1e-9 for ln in plan.lanes)
+    assert coverage_of(plan, planner) >= 0.99
+
+
+def test_regular_rows_spacing_and_alternation():
+    planner = LanePlanner((0.0, 0.0, 1.0, 1.0), 0.01, [], PARAMS)
+    rows = planner.regular_rows()
+    ys = np.array([r[0].y0 for r in rows])
+    assert np.all(np.diff(ys) <= PARAMS.spacing_m + 1e-9)
+    for k, r in enumerate(rows):
+        assert (r[0].x1 > r[0].x0) == (k % 2 == 0)
+
+
+def test_split_by_discovered_obstacle():
+    lanes = [Lane(0.2, 0.5, 1.6, 0.5), Lane(1.6, 0.9, 0.2, 0.9)]
+    rock = Circle(0.9, 0.5, 0.05, known=True)
+    out = split_lanes(lanes, rock, PARAMS)
+    assert len(out) == 3  # the first lane is cut in two, the second is untouched
+    assert out[2] == lanes[1]
+    planner = LanePlanner((0.0, 0.0, 1.8, 1.5), 0.01, [rock], PARAMS)
+    for ln in out[:2]:
+        assert body_clearance(planner, ln) >= 0.0
+    # the detector leads: the piece before the rock ends closer to it than the body could
+    assert out[0].x1 > 0.9 - 0.05 - PARAMS.clearance_m
+
+
+def test_confirm_lane_stops_body_short_of_candidate():
+    planner = LanePlanner((0.0, 0.0, 1.8, 1.5), 0.01, [], PARAMS)
+    ln = confirm_lane(planner, 0.9, 0.7, math.pi / 2)
+    assert ln is not None
+    body_front = ln.y1 - PARAMS.detector_offset_m + PARAMS.body_radius_m
+    assert body_front < 0.7  # the body never reaches the candidate
+    assert abs(ln.y1 - 0.7) <= PARAMS.detector_radius_m  # the detector is over it at the end
