@@ -203,6 +203,7 @@ class OccupancyGrid:
             keep = np.diff(t) > tol
             mid = (t[:-1] + t[1:])[keep] / 2
             cells.append(np.floor(a + mid[:, None] * d))
+        crossings = [c[(c > tol) & (c < 1.0 - tol)] for c in crossings]  # not at the end points
         if len(crossings) == 2 and len(crossings[0]) and len(crossings[1]):
             tx, ty = crossings
             j = np.searchsorted(ty, tx)

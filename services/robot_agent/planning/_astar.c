@@ -262,11 +262,15 @@ static int segment_free(const uint8_t *b, Py_ssize_t rows, Py_ssize_t cols, doub
     double len = hypot(dx, dy);
     double ttol = len > 0 ? tol / len : tol;
     Py_ssize_t guard = 4 * (labs((long)(ce - c)) + labs((long)(re - r))) + 8;
-    while ((c != ce || r != re) && guard-- > 0) {
-        if (tmx > 1.0 + ttol && tmy > 1.0 + ttol) break;
+    while (guard-- > 0) {
+        double tn = tmx < tmy ? tmx : tmy;
+        if (tn >= 1.0 - ttol) break; /* the next crossing is at (or beyond) the end point */
         if (fabs(tmx - tmy) <= ttol) {
-            /* through a corner: the two side cells and the diagonal one */
-            if (cell_blocked(b, rows, cols, r, c + sx) || cell_blocked(b, rows, cols, r + sy, c)) return 0;
+            /* through a corner: the two side cells and the diagonal one (a corner at the start point is
+             * only touched there, and is not a crossing) */
+            if (tn > ttol &&
+                (cell_blocked(b, rows, cols, r, c + sx) || cell_blocked(b, rows, cols, r + sy, c)))
+                return 0;
             c += sx;
             r += sy;
             tmx += tdx;
@@ -280,6 +284,8 @@ static int segment_free(const uint8_t *b, Py_ssize_t rows, Py_ssize_t cols, doub
         }
         if (cell_blocked(b, rows, cols, r, c)) return 0;
     }
+    /* the cell holding the end point, even when the segment only reaches its boundary */
+    if (cell_blocked(b, rows, cols, re, ce)) return 0;
     return 1;
 }
 
