@@ -35,7 +35,9 @@ class OccupancyGrid:
 
     def __post_init__(self) -> None:
         if self.cell_m <= 0 or self.inflation_m < 0:
-            raise ValueError(f"expected cell_m > 0 and inflation_m >= 0, got {self.cell_m}, {self.inflation_m}")
+            raise ValueError(
+                f"expected cell_m > 0 and inflation_m >= 0, got {self.cell_m}, {self.inflation_m}"
+            )
         self.occupied = np.ascontiguousarray(self.occupied, dtype=bool)
         if self.occupied.ndim != 2 or min(self.occupied.shape) < 1:
             raise ValueError(f"expected a 2-D occupied array, got shape {self.occupied.shape}")

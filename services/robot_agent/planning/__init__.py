@@ -1,8 +1,8 @@
 """Path planners of SPEC section 4 behind one interface, chosen by name, and B-spline smoothing.
 
-    planner = get_planner("astar")            # or "potential", "visibility"; keyword parameters allowed
-    result = planner.plan(grid, start_xy, goal_xy)
-    result, smooth = plan_and_smooth(grid, start_xy, goal_xy, planner="astar")
+planner = get_planner("astar")            # or "potential", "visibility"; keyword parameters allowed
+result = planner.plan(grid, start_xy, goal_xy)
+result, smooth = plan_and_smooth(grid, start_xy, goal_xy, planner="astar")
 """
 
 from __future__ import annotations

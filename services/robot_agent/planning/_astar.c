@@ -16,56 +16,56 @@
 
 typedef struct {
     double f;  /* g + h */
-    double h;  /* tie-break: among equal f, the node nearer the goal first */
+    float h;   /* tie-break: among equal f, the node nearer the goal first */
     int32_t idx;
 } HeapItem;
 
+/* A binary min-heap with lazy deletion: a cell is pushed again when its g improves, stale entries are
+ * skipped when popped (no position bookkeeping, fewer random writes than decrease-key). */
 typedef struct {
     HeapItem *items;
-    int32_t *pos; /* position of each cell in the heap; -1 = never seen, -2 = closed */
-    Py_ssize_t size;
+    Py_ssize_t size, cap;
 } Heap;
 
 static inline int item_less(const HeapItem *a, const HeapItem *b) {
     return a->f < b->f || (a->f == b->f && a->h < b->h);
 }
 
-static inline void heap_sift_up(Heap *hp, Py_ssize_t k) {
-    HeapItem it = hp->items[k];
+static int heap_push(Heap *hp, double f, float h, int32_t idx) {
+    if (hp->size == hp->cap) {
+        Py_ssize_t cap = hp->cap ? 2 * hp->cap : 1024;
+        HeapItem *items = (HeapItem *)PyMem_RawRealloc(hp->items, sizeof(HeapItem) * (size_t)cap);
+        if (!items) return -1;
+        hp->items = items;
+        hp->cap = cap;
+    }
+    Py_ssize_t k = hp->size++;
+    HeapItem it = {f, h, idx};
     while (k > 0) {
         Py_ssize_t parent = (k - 1) >> 1;
         if (!item_less(&it, &hp->items[parent])) break;
         hp->items[k] = hp->items[parent];
-        hp->pos[hp->items[k].idx] = (int32_t)k;
         k = parent;
     }
     hp->items[k] = it;
-    hp->pos[it.idx] = (int32_t)k;
-}
-
-static inline void heap_sift_down(Heap *hp, Py_ssize_t k) {
-    HeapItem it = hp->items[k];
-    Py_ssize_t n = hp->size;
-    for (;;) {
-        Py_ssize_t c = 2 * k + 1;
-        if (c >= n) break;
-        if (c + 1 < n && item_less(&hp->items[c + 1], &hp->items[c])) c++;
-        if (!item_less(&hp->items[c], &it)) break;
-        hp->items[k] = hp->items[c];
-        hp->pos[hp->items[k].idx] = (int32_t)k;
-        k = c;
-    }
-    hp->items[k] = it;
-    hp->pos[it.idx] = (int32_t)k;
+    return 0;
 }
 
 static inline HeapItem heap_pop(Heap *hp) {
     HeapItem top = hp->items[0];
-    hp->size--;
-    if (hp->size > 0) {
-        hp->items[0] = hp->items[hp->size];
-        heap_sift_down(hp, 0);
+    HeapItem last = hp->items[--hp->size];
+    Py_ssize_t n = hp->size, k = 0;
+    for (;;) {
+        Py_ssize_t c = 2 * k + 1;
+        if (c >= n) break;
+        Py_ssize_t best = c, stop = c + 2 < n ? c + 2 : n;
+        for (Py_ssize_t j = c + 1; j < stop; j++)
+            if (item_less(&hp->items[j], &hp->items[best])) best = j;
+        if (!item_less(&hp->items[best], &last)) break;
+        hp->items[k] = hp->items[best];
+        k = best;
     }
+    if (n > 0) hp->items[k] = last;
     return top;
 }
 
@@ -101,7 +101,11 @@ static const int DC[8] = {1, -1, 0, 0, 1, -1, 1, -1};
  *   -> (status, path bytes of int32 cell indices start..end, cost in cells, expansions)
  * status 0: reached the goal (or a target cell), 1: no path, 2: expansion limit hit.
  * Costs 1 and sqrt(2); a diagonal move needs both orthogonal neighbours free. With `targets` (a buffer
- * shaped like the grid), the search also stops at the first expanded cell whose target byte is nonzero. */
+ * shaped like the grid), the search also stops at the first expanded cell whose target byte is nonzero.
+ * Works on a padded copy of the grid (a blocked frame, so no bounds checks) whose bytes carry flags:
+ * 1 blocked, 2 closed, 4 target, 8 seen (g is only read for seen cells: no initialisation pass). */
+enum { F_BLOCKED = 1, F_CLOSED = 2, F_TARGET = 4, F_SEEN = 8 }; /* F_SEEN: g holds a value */
+
 static PyObject *py_astar(PyObject *self, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"blocked", "start", "goal", "max_expansions", "targets", NULL};
     PyObject *grid_obj, *targets_obj = Py_None;
@@ -115,6 +119,10 @@ static PyObject *py_astar(PyObject *self, PyObject *args, PyObject *kw) {
     const uint8_t *blocked = (const uint8_t *)gv.buf;
     const uint8_t *targets = NULL;
     int have_targets = 0;
+    uint8_t *flags = NULL;
+    double *g = NULL;
+    int32_t *parent = NULL;
+    Heap hp = {NULL, 0, 0};
     if (targets_obj != Py_None) {
         Py_ssize_t tr, tc;
         if (get_grid(targets_obj, &tv, &tr, &tc, 0) < 0) {
@@ -124,47 +132,55 @@ static PyObject *py_astar(PyObject *self, PyObject *args, PyObject *kw) {
         have_targets = 1;
         if (tr != rows || tc != cols) {
             PyErr_SetString(PyExc_ValueError, "targets must have the grid's shape");
-            goto fail_buffers;
+            goto fail;
         }
         targets = (const uint8_t *)tv.buf;
     }
     Py_ssize_t n = rows * cols;
     if (start < 0 || start >= n || goal < 0 || goal >= n) {
         PyErr_SetString(PyExc_IndexError, "start or goal cell index outside the grid");
-        goto fail_buffers;
+        goto fail;
     }
-    double *g = NULL;
-    int32_t *parent = NULL;
-    Heap hp = {NULL, NULL, 0};
-    g = (double *)PyMem_RawMalloc(sizeof(double) * (size_t)n);
-    parent = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)n);
-    hp.pos = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)n);
-    /* with decrease-key every cell is in the heap at most once */
-    hp.items = (HeapItem *)PyMem_RawMalloc(sizeof(HeapItem) * (size_t)n);
-    if (!g || !parent || !hp.pos || !hp.items) {
+    Py_ssize_t pc = cols + 2, pn = (rows + 2) * pc;
+    if (pn > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "grid too large");
+        goto fail;
+    }
+    flags = (uint8_t *)PyMem_RawMalloc((size_t)pn);
+    g = (double *)PyMem_RawMalloc(sizeof(double) * (size_t)pn);
+    parent = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)pn);
+    if (!flags || !g || !parent) {
         PyErr_NoMemory();
-        goto fail_alloc;
+        goto fail;
     }
-    memset(hp.pos, 0xff, sizeof(int32_t) * (size_t)n); /* -1 */
-
-    Py_ssize_t gr = goal / cols, gc = goal % cols;
     Py_ssize_t expansions = 0;
-    int status = 1;
+    int status = 1, oom = 0;
     Py_ssize_t end = -1;
     Py_BEGIN_ALLOW_THREADS
-    g[start] = 0.0;
-    parent[start] = -1;
-    double h0 = octile(start / cols, start % cols, gr, gc);
-    hp.items[0].f = h0;
-    hp.items[0].h = h0;
-    hp.items[0].idx = (int32_t)start;
-    hp.pos[start] = 0;
-    hp.size = 1;
-    while (hp.size > 0) {
+    memset(flags, F_BLOCKED, (size_t)pc);
+    memset(flags + (rows + 1) * pc, F_BLOCKED, (size_t)pc);
+    for (Py_ssize_t r = 0; r < rows; r++) {
+        uint8_t *row = flags + (r + 1) * pc;
+        row[0] = row[cols + 1] = F_BLOCKED;
+        const uint8_t *src = blocked + r * cols;
+        const uint8_t *tsrc = targets ? targets + r * cols : NULL;
+        for (Py_ssize_t c = 0; c < cols; c++)
+            row[c + 1] = (uint8_t)((src[c] ? F_BLOCKED : 0) | (tsrc && tsrc[c] ? F_TARGET : 0));
+    }
+    const Py_ssize_t off[8] = {1, -1, pc, -pc, pc + 1, pc - 1, -pc + 1, -pc - 1};
+    Py_ssize_t gr = goal / cols + 1, gcn = goal % cols + 1;
+    Py_ssize_t ps = (start / cols + 1) * pc + start % cols + 1;
+    Py_ssize_t pg = gr * pc + gcn;
+    g[ps] = 0.0;
+    flags[ps] |= F_SEEN;
+    parent[ps] = -1;
+    double h0 = octile(ps / pc, ps % pc, gr, gcn);
+    if (heap_push(&hp, h0, (float)h0, (int32_t)ps) < 0) oom = 1;
+    while (!oom && hp.size > 0) {
         HeapItem cur = heap_pop(&hp);
         Py_ssize_t u = cur.idx;
-        hp.pos[u] = -2;
-        if (u == goal || (targets && targets[u])) {
+        if (flags[u] & F_CLOSED) continue; /* stale entry */
+        if (u == pg || (flags[u] & F_TARGET)) {
             status = 0;
             end = u;
             break;
@@ -173,72 +189,261 @@ static PyObject *py_astar(PyObject *self, PyObject *args, PyObject *kw) {
             status = 2;
             break;
         }
+        flags[u] |= F_CLOSED;
         expansions++;
-        Py_ssize_t r = u / cols, c = u % cols;
+        Py_ssize_t r = u / pc, c = u - r * pc;
         double gu = g[u];
         for (int k = 0; k < 8; k++) {
-            Py_ssize_t nr = r + DR[k], nc = c + DC[k];
-            if (nr < 0 || nr >= rows || nc < 0 || nc >= cols) continue;
-            Py_ssize_t v = nr * cols + nc;
-            if (blocked[v] || hp.pos[v] == -2) continue;
+            Py_ssize_t v = u + off[k];
+            if (flags[v] & (F_BLOCKED | F_CLOSED)) continue;
             double step = 1.0;
             if (k >= 4) {
-                if (blocked[r * cols + nc] || blocked[nr * cols + c]) continue; /* no corner cutting */
+                /* no corner cutting: both orthogonal neighbours free (closed ones are free too) */
+                if ((flags[u + (k == 4 || k == 6 ? 1 : -1)] | flags[u + (k < 6 ? pc : -pc)]) & F_BLOCKED) continue;
                 step = SQRT2;
             }
-            double gv_new = gu + step;
-            int32_t p = hp.pos[v];
-            if (p >= 0 && gv_new >= g[v]) continue;
-            g[v] = gv_new;
+            double gn = gu + step;
+            if ((flags[v] & F_SEEN) && gn >= g[v]) continue;
+            g[v] = gn;
+            flags[v] |= F_SEEN;
             parent[v] = (int32_t)u;
-            if (p >= 0) {
-                hp.items[p].f = gv_new + hp.items[p].h;
-                heap_sift_up(&hp, p);
-            } else {
-                double hv = octile(nr, nc, gr, gc);
-                Py_ssize_t k2 = hp.size++;
-                hp.items[k2].f = gv_new + hv;
-                hp.items[k2].h = hv;
-                hp.items[k2].idx = (int32_t)v;
-                heap_sift_up(&hp, k2);
+            double hv = octile(r + DR[k], c + DC[k], gr, gcn);
+            if (heap_push(&hp, gn + hv, (float)hv, (int32_t)v) < 0) {
+                oom = 1;
+                break;
             }
         }
     }
     Py_END_ALLOW_THREADS
-
+    if (oom) {
+        PyErr_NoMemory();
+        goto fail;
+    }
     PyObject *path_bytes;
     double cost = 0.0;
     if (status == 0) {
         Py_ssize_t len = 0;
         for (Py_ssize_t v = end; v != -1; v = parent[v]) len++;
         path_bytes = PyBytes_FromStringAndSize(NULL, len * (Py_ssize_t)sizeof(int32_t));
-        if (!path_bytes) goto fail_alloc;
+        if (!path_bytes) goto fail;
         int32_t *out = (int32_t *)PyBytes_AS_STRING(path_bytes);
         Py_ssize_t k = len - 1;
-        for (Py_ssize_t v = end; v != -1; v = parent[v]) out[k--] = (int32_t)v;
+        for (Py_ssize_t v = end; v != -1; v = parent[v]) out[k--] = (int32_t)((v / pc - 1) * cols + (v % pc - 1));
         cost = g[end];
     } else {
         path_bytes = PyBytes_FromStringAndSize(NULL, 0);
-        if (!path_bytes) goto fail_alloc;
+        if (!path_bytes) goto fail;
     }
+    PyMem_RawFree(flags);
     PyMem_RawFree(g);
     PyMem_RawFree(parent);
-    PyMem_RawFree(hp.pos);
     PyMem_RawFree(hp.items);
     PyBuffer_Release(&gv);
     if (have_targets) PyBuffer_Release(&tv);
     return Py_BuildValue("iNdn", status, path_bytes, cost, expansions);
 
-fail_alloc:
+fail:
+    PyMem_RawFree(flags);
     PyMem_RawFree(g);
     PyMem_RawFree(parent);
-    PyMem_RawFree(hp.pos);
     PyMem_RawFree(hp.items);
-fail_buffers:
     PyBuffer_Release(&gv);
     if (have_targets) PyBuffer_Release(&tv);
     return NULL;
 }
+
+/* Jump point search (Harabor and Grastien 2011) in the variant without corner cutting: the same optimal
+ * paths as A* on the 8-connected grid (costs 1 and sqrt 2, a diagonal needs both orthogonal cells free),
+ * with far fewer heap operations, since straight and diagonal runs are scanned instead of expanded.
+ * Forced neighbours without corner cutting: moving straight (dc) into cell n, the side cell n+-pc is forced
+ * when it is free and the cell behind it (n+-pc-dc) is blocked (the parent could not reach it diagonally).
+ * A diagonal move has no forced neighbours; it stops where a straight jump from it finds a jump point. */
+#define FREE(i) (!(flags[(i)] & F_BLOCKED))
+
+static Py_ssize_t jump(const uint8_t *flags, Py_ssize_t pc, Py_ssize_t i, int dr, int dc, Py_ssize_t goal) {
+    const Py_ssize_t dv = (Py_ssize_t)dr * pc;
+    for (;;) {
+        if (flags[i] & F_BLOCKED) return -1;
+        if (i == goal) return i;
+        if (dr && dc) {
+            if (jump(flags, pc, i + dc, 0, dc, goal) >= 0 || jump(flags, pc, i + dv, dr, 0, goal) >= 0) return i;
+            if (!FREE(i + dc) || !FREE(i + dv)) return -1; /* no corner cutting */
+            i += dv + dc;
+        } else if (dc) {
+            if ((FREE(i + pc) && !FREE(i + pc - dc)) || (FREE(i - pc) && !FREE(i - pc - dc))) return i;
+            i += dc;
+        } else {
+            if ((FREE(i + 1) && !FREE(i + 1 - dv)) || (FREE(i - 1) && !FREE(i - 1 - dv))) return i;
+            i += dv;
+        }
+    }
+}
+
+static inline int sgn(Py_ssize_t v) { return (v > 0) - (v < 0); }
+
+/* jps(blocked, start, goal, max_expansions=-1) -> like astar(); expansions count jump points. */
+static PyObject *py_jps(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"blocked", "start", "goal", "max_expansions", NULL};
+    PyObject *grid_obj;
+    Py_ssize_t start, goal, max_exp = -1;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Onn|n", kwlist, &grid_obj, &start, &goal, &max_exp)) return NULL;
+    Py_buffer gv;
+    Py_ssize_t rows, cols;
+    if (get_grid(grid_obj, &gv, &rows, &cols, 0) < 0) return NULL;
+    const uint8_t *blocked = (const uint8_t *)gv.buf;
+    uint8_t *flags = NULL;
+    double *g = NULL;
+    int32_t *parent = NULL;
+    Heap hp = {NULL, 0, 0};
+    Py_ssize_t n = rows * cols;
+    if (start < 0 || start >= n || goal < 0 || goal >= n) {
+        PyErr_SetString(PyExc_IndexError, "start or goal cell index outside the grid");
+        goto fail;
+    }
+    Py_ssize_t pc = cols + 2, pn = (rows + 2) * pc;
+    if (pn > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "grid too large");
+        goto fail;
+    }
+    flags = (uint8_t *)PyMem_RawMalloc((size_t)pn);
+    g = (double *)PyMem_RawMalloc(sizeof(double) * (size_t)pn);
+    parent = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)pn);
+    if (!flags || !g || !parent) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    Py_ssize_t expansions = 0, end = -1, path_len = 0;
+    int status = 1, oom = 0;
+    const Py_ssize_t ps = (start / cols + 1) * pc + start % cols + 1;
+    Py_BEGIN_ALLOW_THREADS
+    memset(flags, F_BLOCKED, (size_t)pc);
+    memset(flags + (rows + 1) * pc, F_BLOCKED, (size_t)pc);
+    for (Py_ssize_t r = 0; r < rows; r++) {
+        uint8_t *row = flags + (r + 1) * pc;
+        row[0] = row[cols + 1] = F_BLOCKED;
+        const uint8_t *src = blocked + r * cols;
+        for (Py_ssize_t c = 0; c < cols; c++) row[c + 1] = src[c] ? F_BLOCKED : 0;
+    }
+    Py_ssize_t gr = goal / cols + 1, gcn = goal % cols + 1;
+    Py_ssize_t pg = gr * pc + gcn;
+    g[ps] = 0.0;
+    flags[ps] |= F_SEEN;
+    parent[ps] = -1;
+    double h0 = octile(ps / pc, ps % pc, gr, gcn);
+    if (heap_push(&hp, h0, (float)h0, (int32_t)ps) < 0) oom = 1;
+    while (!oom && hp.size > 0) {
+        HeapItem cur = heap_pop(&hp);
+        Py_ssize_t u = cur.idx;
+        if (flags[u] & F_CLOSED) continue;
+        if (u == pg) {
+            status = 0;
+            end = u;
+            break;
+        }
+        if (max_exp >= 0 && expansions >= max_exp) {
+            status = 2;
+            break;
+        }
+        flags[u] |= F_CLOSED;
+        expansions++;
+        Py_ssize_t r = u / pc, c = u - r * pc;
+        int dirs[8][2];
+        int nd = 0;
+        if (parent[u] < 0) {
+            for (int k = 0; k < 8; k++) {
+                dirs[nd][0] = DR[k];
+                dirs[nd][1] = DC[k];
+                nd++;
+            }
+        } else {
+            Py_ssize_t p = parent[u], pr = p / pc;
+            int dr = sgn(r - pr), dc = sgn(c - (p - pr * pc));
+            if (dr && dc) {
+                dirs[nd][0] = dr, dirs[nd][1] = 0, nd++;
+                dirs[nd][0] = 0, dirs[nd][1] = dc, nd++;
+                dirs[nd][0] = dr, dirs[nd][1] = dc, nd++;
+            } else if (dc) {
+                dirs[nd][0] = 0, dirs[nd][1] = dc, nd++;
+                for (int s = -1; s <= 1; s += 2) {
+                    dirs[nd][0] = s, dirs[nd][1] = 0, nd++;
+                    dirs[nd][0] = s, dirs[nd][1] = dc, nd++;
+                }
+            } else {
+                dirs[nd][0] = dr, dirs[nd][1] = 0, nd++;
+                for (int s = -1; s <= 1; s += 2) {
+                    dirs[nd][0] = 0, dirs[nd][1] = s, nd++;
+                    dirs[nd][0] = dr, dirs[nd][1] = s, nd++;
+                }
+            }
+        }
+        for (int k = 0; k < nd; k++) {
+            int dr = dirs[k][0], dc = dirs[k][1];
+            Py_ssize_t v = u + (Py_ssize_t)dr * pc + dc;
+            if (flags[v] & F_BLOCKED) continue;
+            if (dr && dc && (!FREE(u + dc) || !FREE(u + (Py_ssize_t)dr * pc))) continue;
+            Py_ssize_t j = jump(flags, pc, v, dr, dc, pg);
+            if (j < 0 || (flags[j] & F_CLOSED)) continue;
+            Py_ssize_t jr = j / pc, jc = j - jr * pc;
+            Py_ssize_t steps = jr > r ? jr - r : r - jr;
+            if (!steps) steps = jc > c ? jc - c : c - jc;
+            double gn = g[u] + (dr && dc ? SQRT2 : 1.0) * (double)steps;
+            if ((flags[j] & F_SEEN) && gn >= g[j]) continue;
+            g[j] = gn;
+            flags[j] |= F_SEEN;
+            parent[j] = (int32_t)u;
+            double hv = octile(jr, jc, gr, gcn);
+            if (heap_push(&hp, gn + hv, (float)hv, (int32_t)j) < 0) {
+                oom = 1;
+                break;
+            }
+        }
+    }
+    if (status == 0) {
+        for (Py_ssize_t v = end; parent[v] != -1; v = parent[v]) {
+            Py_ssize_t p = parent[v], vr = v / pc, prr = p / pc;
+            Py_ssize_t a = vr > prr ? vr - prr : prr - vr, b = (v - vr * pc) - (p - prr * pc);
+            if (b < 0) b = -b;
+            path_len += a > b ? a : b;
+        }
+        path_len += 1;
+    }
+    Py_END_ALLOW_THREADS
+    if (oom) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    PyObject *path_bytes = PyBytes_FromStringAndSize(NULL, (status == 0 ? path_len : 0) * (Py_ssize_t)sizeof(int32_t));
+    if (!path_bytes) goto fail;
+    double cost = 0.0;
+    if (status == 0) {
+        int32_t *out = (int32_t *)PyBytes_AS_STRING(path_bytes);
+        Py_ssize_t k = path_len - 1;
+        for (Py_ssize_t v = end; parent[v] != -1; v = parent[v]) {
+            Py_ssize_t p = parent[v];
+            Py_ssize_t vr = v / pc, vc = v - vr * pc, pr = p / pc, pcc = p - pr * pc;
+            int dr = sgn(pr - vr), dc = sgn(pcc - vc);
+            for (Py_ssize_t rr = vr, cc = vc; rr != pr || cc != pcc; rr += dr, cc += dc)
+                out[k--] = (int32_t)((rr - 1) * cols + (cc - 1));
+        }
+        out[k] = (int32_t)((ps / pc - 1) * cols + (ps % pc - 1));
+        cost = g[end];
+    }
+    PyMem_RawFree(flags);
+    PyMem_RawFree(g);
+    PyMem_RawFree(parent);
+    PyMem_RawFree(hp.items);
+    PyBuffer_Release(&gv);
+    return Py_BuildValue("iNdn", status, path_bytes, cost, expansions);
+
+fail:
+    PyMem_RawFree(flags);
+    PyMem_RawFree(g);
+    PyMem_RawFree(parent);
+    PyMem_RawFree(hp.items);
+    PyBuffer_Release(&gv);
+    return NULL;
+}
+#undef FREE
 
 static inline int cell_blocked(const uint8_t *b, Py_ssize_t rows, Py_ssize_t cols, Py_ssize_t r, Py_ssize_t c) {
     return r < 0 || r >= rows || c < 0 || c >= cols || b[r * cols + c];
@@ -407,6 +612,8 @@ fail:
 static PyMethodDef methods[] = {
     {"astar", (PyCFunction)(void (*)(void))py_astar, METH_VARARGS | METH_KEYWORDS,
      "astar(blocked, start, goal, max_expansions=-1, targets=None) -> (status, path, cost_cells, expansions)"},
+    {"jps", (PyCFunction)(void (*)(void))py_jps, METH_VARARGS | METH_KEYWORDS,
+     "jps(blocked, start, goal, max_expansions=-1) -> (status, path, cost_cells, expansions)"},
     {"segments_free", py_segments_free, METH_VARARGS,
      "segments_free(blocked, segments) -> bytes of 0/1, segments (M, 4) float64 in cell units"},
     {"descend", py_descend, METH_VARARGS,

@@ -33,6 +33,13 @@ def astar_cells(
     return status, np.frombuffer(raw, dtype=np.int32).astype(np.int64), cost, expansions
 
 
+def jps_cells(blocked: np.ndarray, start: int, goal: int, *, max_expansions: int = -1):
+    """Jump point search, the same optimal paths as astar_cells (expansions count jump points)."""
+    b = np.ascontiguousarray(blocked, dtype=bool)
+    status, raw, cost, expansions = _c.jps(b, int(start), int(goal), int(max_expansions))
+    return status, np.frombuffer(raw, dtype=np.int32).astype(np.int64), cost, expansions
+
+
 def descend_cells(
     potential: np.ndarray, blocked: np.ndarray, start: int, goal: int, max_steps: int
 ) -> tuple[int, np.ndarray]:

@@ -53,7 +53,9 @@ class PlanResult:
             "expansions": int(self.expansions),
             "message": self.message,
             "escaped": self.escaped,
-            "path": [[round(float(x), 6), round(float(y), 6)] for x, y in np.asarray(self.path_m).reshape(-1, 2)],
+            "path": [
+                [round(float(x), 6), round(float(y), 6)] for x, y in np.asarray(self.path_m).reshape(-1, 2)
+            ],
         }
 
 
@@ -63,7 +65,9 @@ class Planner(ABC):
     name: str = "planner"
 
     @abstractmethod
-    def plan(self, grid: OccupancyGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> PlanResult:
+    def plan(
+        self, grid: OccupancyGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]
+    ) -> PlanResult:
         """Plan from start_xy to goal_xy (metres) on `grid`; pure, deterministic."""
 
 

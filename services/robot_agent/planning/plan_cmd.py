@@ -25,7 +25,9 @@ def _grid_for(scenario: Scenario, robot, cache: dict[float, OccupancyGrid]) -> O
     return cache[r]
 
 
-def _plan_one(grid: OccupancyGrid, planner: str, start, goal, robot_id: str | None) -> tuple[dict, PlanResult]:
+def _plan_one(
+    grid: OccupancyGrid, planner: str, start, goal, robot_id: str | None
+) -> tuple[dict, PlanResult]:
     p = get_planner(planner)
     t0 = time.perf_counter()
     result = p.plan(grid, (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1])))
@@ -98,7 +100,9 @@ def run_compare(scenario_path: str | Path | None, png: str | Path | None = None)
     return out
 
 
-def draw_png(path: str | Path, scenario: Scenario, drawn: list[tuple[str, PlanResult, OccupancyGrid]]) -> None:
+def draw_png(
+    path: str | Path, scenario: Scenario, drawn: list[tuple[str, PlanResult, OccupancyGrid]]
+) -> None:
     """The field, the inflated (light) and occupied (dark) cells, the obstacles' outlines and every path."""
     import matplotlib
 
@@ -111,7 +115,9 @@ def draw_png(path: str | Path, scenario: Scenario, drawn: list[tuple[str, PlanRe
     img = np.zeros(grid.shape, dtype=float)
     img[grid.blocked] = 0.35
     img[grid.occupied] = 0.8
-    ax.imshow(img, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", vmin=0, vmax=1, interpolation="nearest")
+    ax.imshow(
+        img, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", vmin=0, vmax=1, interpolation="nearest"
+    )
     for shape in scenario.obstacles:
         poly = shape.as_polygon()
         style = "-" if shape.known else "--"
@@ -120,8 +126,14 @@ def draw_png(path: str | Path, scenario: Scenario, drawn: list[tuple[str, PlanRe
     for k, (label, res, _) in enumerate(drawn):
         c = colors[k % len(colors)]
         if len(res.path_m):
-            ax.plot(res.path_m[:, 0], res.path_m[:, 1], "-", color=c, lw=1.4,
-                    label=f"{label}: {res.outcome}, {res.length_m:.3f} m")
+            ax.plot(
+                res.path_m[:, 0],
+                res.path_m[:, 1],
+                "-",
+                color=c,
+                lw=1.4,
+                label=f"{label}: {res.outcome}, {res.length_m:.3f} m",
+            )
             ax.plot(*res.path_m[0], "o", color=c, ms=4)
             ax.plot(*res.path_m[-1], "*", color=c, ms=8)
         else:

@@ -23,7 +23,13 @@ from services.robot_agent.planning._core import (
     descend_cells,
     flat_index,
 )
-from services.robot_agent.planning.base import Planner, PlanResult, cells_to_path, endpoint_check, polyline_length
+from services.robot_agent.planning.base import (
+    Planner,
+    PlanResult,
+    cells_to_path,
+    endpoint_check,
+    polyline_length,
+)
 from shared.grid import OccupancyGrid
 
 ESCAPES = ("astar", "none")
@@ -76,7 +82,11 @@ class PotentialFieldPlanner(Planner):
         """The potential map for a goal (metres), in grid units."""
         gr, gc = grid.world_to_cell(*goal_xy)
         return potential_map(
-            grid.blocked, (int(gr), int(gc)), kp=self.kp, eta=self.eta, influence_cells=self.influence_m / grid.cell_m
+            grid.blocked,
+            (int(gr), int(gc)),
+            kp=self.kp,
+            eta=self.eta,
+            influence_cells=self.influence_m / grid.cell_m,
         )
 
     def plan(self, grid: OccupancyGrid, start_xy, goal_xy) -> PlanResult:

@@ -138,7 +138,9 @@ def smooth_path(
     return SmoothResult(fixed, polyline_length(fixed), refinements, cuts, path_free(grid, fixed))
 
 
-def _fallback(grid: OccupancyGrid, line: _Polyline, smooth: np.ndarray, s: np.ndarray, ok: np.ndarray, spacing):
+def _fallback(
+    grid: OccupancyGrid, line: _Polyline, smooth: np.ndarray, s: np.ndarray, ok: np.ndarray, spacing
+):
     """Replace each colliding run of the smooth path by the raw polyline over the same arc-length interval."""
     n = len(ok)
     bad = ~ok
