@@ -49,7 +49,7 @@ class RobotProfile:
     odometry_drift_per_m: float = 0.02  # odometry position uncertainty (1 sigma) per metre travelled
     link_timeout_s: float = 0.5  # agent: no telemetry for this long = link lost, robot stopped
     # agent behaviour
-    plan_margin_m: float = 0.015  # planners inflate obstacles by body_radius_m + this
+    plan_margin_m: float = 0.008  # planners inflate obstacles by body_radius_m + this (lanes keep 0.01)
     keepout_radius_m: float = 0.03  # a detected mine blocks a disc this big (plus the body inflation)
     obstacle_report_range_m: float = 0.3  # range readings nearer than this become obstacles in the agent's map
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big

@@ -91,7 +91,7 @@ class MissionSpec:
     kind: str = "sweep"
     planner: str = "astar"
     coverage_target: float = 0.99
-    lane_overlap: float = 0.01  # metres of overlap between neighbouring detector swaths
+    lane_overlap: float = 0.005  # metres of overlap between neighbouring detector swaths
     time_limit_s: float = 1800.0  # simulated seconds before the mission is ended unfinished
     goal_tolerance_m: float = 0.02
 
@@ -444,7 +444,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
         kind=m.string("kind", "sweep", MISSION_KINDS),
         planner=m.string("planner", "astar", PLANNERS),
         coverage_target=m.number("coverage_target", 0.99, minimum=0.0, maximum=1.0),
-        lane_overlap=m.number("lane_overlap", 0.01, minimum=0.0),
+        lane_overlap=m.number("lane_overlap", 0.005, minimum=0.0),
         time_limit_s=m.number("time_limit_s", 1800.0, positive=True),
         goal_tolerance_m=m.number("goal_tolerance_m", 0.02, positive=True),
     )

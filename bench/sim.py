@@ -1,0 +1,146 @@
+"""Bench `sim`: robot-ticks per second of the simulator's pure core for 1, 10 and 50 robots.
+
+The baseline, measured in the same run, is the straightforward way: one single-robot SimCore per robot, stepped
+in a Python loop (the same physics and sensors, nothing shared across robots). The ratio says what vectorising
+across robots buys (about 1 with one robot, by construction). Wall-clock rates are the figures; CPU-time
+rates are reported beside them because the machine may be shared. The lead's part of this bench adds the 8-agent lockstep mission's real-time factor.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from services.sim.core import SimCore
+from shared.scenario import Scenario, parse_scenario
+
+ROBOT_COUNTS = (1, 10, 50)
+TARGET_ROBOT_TICKS_PER_S = 5000.0  # issue 4: the pure core with 50 robots
+FIELD_M = 10.0
+SPACING_M = 0.8
+
+
+def bench_scenario(n_robots: int, *, seed: int = 1) -> Scenario:
+    """A 10 m x 10 m field with 12 obstacles of every kind, 100 mines and n robots on a grid."""
+    per_row = int(FIELD_M // SPACING_M) - 1
+    robots = [
+        {"id": f"r{i + 1}", "start": [SPACING_M * (1 + i % per_row), SPACING_M * (1 + i // per_row), 0.0]}
+        for i in range(n_robots)
+    ]
+    data: dict[str, Any] = {
+        "name": f"bench-sim-{n_robots}",
+        "field": {"width": FIELD_M, "height": FIELD_M, "cell": 0.05},
+        "obstacles": [
+            {"x": 9.3, "y": 9.3, "width": 0.4, "height": 0.3},
+            {"polygon": [[9.0, 0.3], [9.6, 0.3], [9.3, 0.8]]},
+        ],
+        "robots": robots,
+        "random": {"seed": seed, "mines": 100, "obstacles": 10, "start_clearance": 0.3},
+    }
+    return parse_scenario(data, source="<bench sim>").resolved()
+
+
+def _commands(robots: list[str], tick: int) -> list[tuple[str, float, float]]:
+    return [(rid, 0.12 + 0.02 * (k % 3), 0.4 * np.sin(0.05 * tick + k)) for k, rid in enumerate(robots)]
+
+
+def _timed(step_fns, robots: int, ticks: int, repeats: int = 3) -> list[tuple[float, float]]:
+    """Best (wall, CPU) robot-ticks per second of each stepping function over `repeats` runs of `ticks` ticks,
+    the functions taking turns so a busy machine slows them alike."""
+    best = [[0.0, 0.0] for _ in step_fns]
+    for fn in step_fns:  # warm-up
+        for t in range(3):
+            fn(t)
+    for repeat in range(repeats):
+        for k, fn in enumerate(step_fns):
+            wall, cpu = time.perf_counter(), time.process_time()
+            for t in range(ticks):
+                fn(3 + repeat * ticks + t)
+            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+            best[k][0] = max(best[k][0], robots * ticks / wall)
+            best[k][1] = max(best[k][1], robots * ticks / max(cpu, 1e-9))
+    return [(w, c) for w, c in best]
+
+
+def _vectorised(scenario: Scenario):
+    core = SimCore(scenario, seed=1)
+
+    def step_all(tick: int) -> None:
+        for rid, u, w in _commands(core.robots, tick):
+            core.set_command(rid, u, w)
+        core.step()
+        core.telemetries()
+
+    return step_all
+
+
+def _per_robot_loop(scenario: Scenario):
+    """The baseline: a single-robot core per robot, each stepped on its own."""
+    cores = [SimCore(replace(scenario, robots=(r,)), seed=1) for r in scenario.robots]
+    robots = [c.robots[0] for c in cores]
+
+    def step_all(tick: int) -> None:
+        for core, (rid, u, w) in zip(cores, _commands(robots, tick), strict=True):
+            core.set_command(rid, u, w)
+            core.step()
+            core.telemetries()
+
+    return step_all
+
+
+def machine() -> dict[str, Any]:
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cpus": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+    }
+
+
+def run(*, ticks: int | None = None) -> dict[str, Any]:
+    """Measure every case, best of 3 repeats of `ticks` ticks (default: 500 robot-ticks, at least 50 ticks)."""
+    cases = []
+    targets = []
+    for n in ROBOT_COUNTS:
+        sc = bench_scenario(n)
+        k = ticks or max(50, 500 // n)
+        (vec, vec_cpu), (loop, loop_cpu) = _timed([_vectorised(sc), _per_robot_loop(sc)], n, k)
+        cases.append(
+            {
+                "name": f"core_{n}_robots",
+                "metrics": {
+                    "robots": n,
+                    "ticks": k,
+                    "robot_ticks_per_s": round(vec, 1),
+                    "robot_ticks_per_cpu_s": round(vec_cpu, 1),
+                    "ms_per_tick": round(1000.0 * n / vec, 3),
+                    "baseline_per_robot_loop_robot_ticks_per_s": round(loop, 1),
+                    "baseline_per_robot_loop_robot_ticks_per_cpu_s": round(loop_cpu, 1),
+                    "ratio_vs_per_robot_loop": round(vec / loop, 2),
+                    "real_time_factor": round(vec / n * sc.profile(sc.robots[0]).control_period_s, 1),
+                },
+            }
+        )
+        if n == max(ROBOT_COUNTS):
+            targets.append(
+                {
+                    "name": f"core_{n}_robots_robot_ticks_per_s",
+                    "value": round(vec, 1),
+                    "target": TARGET_ROBOT_TICKS_PER_S,
+                    "unit": "robot-ticks/s",
+                    "met": vec >= TARGET_ROBOT_TICKS_PER_S,
+                }
+            )
+    return {"bench": "sim", "machine": machine(), "cases": cases, "targets": targets}
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run(), indent=2))
