@@ -14,6 +14,10 @@ constexpr float kWheelRadiusM = 0.016f;
 constexpr float kWheelSeparationM = 0.084f;
 constexpr float kMaxWheelSpeedRadps = 43.0f;            // 100 % speed
 constexpr int16_t kPwmMax = 255;                        // 100 % PWM
+// L298N + gearmotor dead zone: |PWM| up to this does not turn the wheel; above it the speed grows from 0
+// (static friction). The controller's output is mapped onto (kPwmDeadZone, kPwmMax] to linearize it.
+constexpr int16_t kPwmDeadZone = 20;
+constexpr float kPwmMinOutputPct = 0.1f;                // PID outputs below this are 0 PWM
 constexpr int32_t kEncoderCountsPerRev = 1206;          // x4 decoding
 // Raw quadrature counts are counter-clockwise positive (SPEC 2); the wheels are mirrored on the axle, so
 // forward motion is clockwise on the left wheel. Multiply raw counts by these to get wheel-forward counts.
