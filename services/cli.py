@@ -68,17 +68,28 @@ def sim(scenario: ScenarioOpt = None, realtime: Annotated[bool, typer.Option(hel
         speed: Annotated[float, typer.Option(help="Real-time mode: simulated s per wall s")] = 1.0,
         seed: Annotated[int, typer.Option(help="Seed of the sensors' noise and faults")] = 0,
         robots: Annotated[int | None, typer.Option(help="Use N robots of (or added to) the scenario")] = None,
+        hil: Annotated[list[str] | None, typer.Option(help="ROBOT=ELF: run that robot's firmware in simavr "
+                                                      "(repeatable; its pty is logged and on FLEET/sim/hil/ID)")] = None,
         connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
         cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
     """The simulator: world, robot physics and sensors (lockstep by default)."""
+    from services.sim.hil_bridge import HilError, parse_hil_option
     from services.sim.service import SimOptions, run
 
     _logging()
     scn = _scenario(scenario)
     if robots:
         scn = scn.with_robots(robots)
-    opts = SimOptions(lockstep=not realtime, speed=speed, seed=seed)
-    raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts))
+    try:
+        hil_robots = dict(parse_hil_option(h) for h in hil or ())
+    except ValueError as e:
+        _fail(str(e))
+    opts = SimOptions(lockstep=not realtime, speed=speed, seed=seed, hil_robots=hil_robots)
+    try:
+        code = run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts)
+    except (HilError, ValueError) as e:
+        _fail(str(e))
+    raise typer.Exit(code)
 
 
 @app.command()
@@ -173,7 +184,8 @@ def up(scenario: ScenarioOpt = None,
     else:
         for k, v in summary.items():
             typer.echo(f"{k:>24}: {v}")
-    raise typer.Exit(0 if summary.get("completed") else 1)
+    # 0 when the mission ran to its end (done, or its time limit): `completed` says whether the work was all done
+    raise typer.Exit(0 if summary.get("ran_to_end") else 1)
 
 
 @plan_app.callback()

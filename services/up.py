@@ -197,6 +197,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
     if opts.robots:
         common_scn += ["--robots", str(opts.robots)]
     completed = False
+    failed = False  # a vital service died, or the run was interrupted
     state = truth = mmap = None
     try:
         if options.connect:
@@ -249,6 +250,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
                     c.reported = True
                     log.error("%s exited with code %s (log: %s)", c.name, c.proc.returncode, c.log_path)
                 if any(c.vital for c in dead):
+                    failed = True
                     break
             # the last map and state, after the final messages have arrived
             with scorer.cond:
@@ -259,7 +261,9 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
             c.stop()
         for sig, handler in prev.items():
             signal.signal(sig, handler)
+    failed = failed or (stop.is_set() and not completed)
     summary = score(scenario, state, truth, mmap, wall_time_s=time.monotonic() - t0, completed=completed)
+    summary["ran_to_end"] = not failed
     summary["run_dir"] = str(run_dir)
     if math.isnan(summary["wall_time_s"]):
         summary["wall_time_s"] = 0.0

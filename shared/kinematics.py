@@ -24,7 +24,7 @@ class RobotProfile:
     detector_offset_m: float = 0.07  # a: point h ahead of the axle midpoint
     max_wheel_speed_radps: float = 43.0
     pwm_max: int = 255
-    pwm_dead_zone: int = 20  # |PWM| below this does not turn the motor
+    pwm_dead_zone: int = 10  # |PWM| below this does not turn the motor (about 4 %)
     encoder_counts_per_rev: int = 1206
     body_radius_m: float = 0.06
     detector_radius_m: float = 0.025
@@ -46,11 +46,11 @@ class RobotProfile:
     pid_ti_s: float = 0.09
     pid_td_s: float = 0.02
     wheel_slip: float = 0.0  # fraction of wheel speed lost to slip (random, per wheel)
-    odometry_drift_per_m: float = 0.02  # odometry position uncertainty (1 sigma) per metre travelled
+    odometry_drift_per_m: float = 0.005  # odometry position uncertainty (1 sigma) per metre travelled
     link_timeout_s: float = 0.5  # agent: no telemetry for this long = link lost, robot stopped
     # agent behaviour
     plan_margin_m: float = 0.008  # planners inflate obstacles by body_radius_m + this (lanes keep 0.01)
-    keepout_radius_m: float = 0.03  # a detected mine blocks a disc this big (plus the body inflation)
+    keepout_radius_m: float = 0.05  # a detected mine blocks a disc this big (plus the body inflation): odometry drifts
     obstacle_report_range_m: float = 0.3  # range readings nearer than this become obstacles in the agent's map
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way

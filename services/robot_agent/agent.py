@@ -17,10 +17,12 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from services.robot_agent.control.path_following import PathTrack, path_step
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner, smooth_path
+from shared.geometry import Circle
 from shared.grid import OccupancyGrid
 from shared.kinematics import RobotProfile, limit_wheels, wrap_angle
 from shared.messages import Command, Pose, Status, Task, Telemetry, Trace
@@ -38,8 +40,10 @@ class Leg:
     lane: int = -1
     track: PathTrack | None = None
     progress_m: float = 0.0
+    approach: tuple[float, float] | None = None  # transit: unit direction of the lane it leads into
+    start_heading: float | None = None  # turn on the spot to this heading before following the path
+    end_heading: float | None = None  # and to this one at its end (the heading of the lane it leads into)
     aligned: bool = False
-    turning: bool = False  # turning on the spot before the leg starts
     replans: int = 0
 
 
@@ -61,6 +65,32 @@ class TickResult:
     events: list[str] = field(default_factory=list)
     detections: list[NewDetection] = field(default_factory=list)
     path: np.ndarray | None = None  # a new planned path to publish
+
+
+def _prune_ends(path: np.ndarray, near_m: float) -> np.ndarray:
+    """Drop the cell centres next to the exact start and goal that a grid planner puts in: they make a
+    zig-zag of a few millimetres whose direction is meaningless, and the start's direction matters here."""
+    p = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(p) <= 2:
+        return p
+    d0 = np.hypot(*(p[1:-1] - p[0]).T)
+    d1 = np.hypot(*(p[1:-1] - p[-1]).T)
+    keep = (d0 >= near_m) & (d1 >= near_m)
+    return np.vstack([p[:1], p[1:-1][keep], p[-1:]])
+
+
+def _h_path(centre_path: np.ndarray, a: float, phi0: float) -> np.ndarray:
+    """The path of point h that makes a trailing centre run along `centre_path`: each point moved forward by
+    the offset a along the path's tangent (the current heading where the path has no direction yet)."""
+    p = np.asarray(centre_path, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return p + a * np.array([math.cos(phi0), math.sin(phi0)])
+    t = np.gradient(p, axis=0)
+    n = np.hypot(t[:, 0], t[:, 1])
+    ok = n > 1e-12
+    t[ok] /= n[ok, None]
+    t[~ok] = (math.cos(phi0), math.sin(phi0))
+    return p + a * t
 
 
 class AgentCore:
@@ -105,6 +135,11 @@ class AgentCore:
         self.wait_ticks = 0
         self.lanes_done = 0
         self.lanes_skipped = 0
+        self.checked_version = -1  # the grid version the current leg was last checked against
+        self.safety_stops = 0
+        self.make_room = False
+        self._edt = None
+        self._edt_version = -1
 
     # -- the world ------------------------------------------------------------------------------------------
     def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
@@ -117,6 +152,19 @@ class AgentCore:
             self.mines.append((x, y))
             self.grid.add_disc(x, y, self.profile.keepout_radius_m)
 
+    def on_rejected_mine(self, x: float, y: float) -> None:
+        """The fleet's second look found nothing there: lift that keep-out (the grid is rebuilt without it)."""
+        keep = [(mx, my) for mx, my in self.mines if math.hypot(x - mx, y - my) > 0.03]
+        if len(keep) == len(self.mines):
+            return
+        self.mines = keep
+        r = self.profile.keepout_radius_m
+        kept = [s for s in self.grid.shapes
+                if not (isinstance(s, Circle) and abs(s.radius - r) < 1e-9 and math.hypot(s.x - x, s.y - y) <= 0.03)]
+        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m)
+        g.version = self.grid.version + 1
+        self.grid = g
+
     # -- tasks ------------------------------------------------------------------------------------------------
     def on_task(self, task: Task) -> bool:
         """Take a task for this robot (a new one pre-empts the old); False if it is not for us or a repeat."""
@@ -128,6 +176,7 @@ class AgentCore:
             self.detail = f"task {self.task.task_id} pre-empted by {task.task_id}"
         self.task = task
         self.task_state = "accepted"
+        self.lanes_done = self.lanes_skipped = 0
         self.legs.clear()
         self.backoff = None
         speed = task.speed_mps or self.safe_speed
@@ -143,10 +192,18 @@ class AgentCore:
             self.legs.append(Leg("transit", (float(task.goal[0]), float(task.goal[1])), speed_mps=speed))
         elif task.kind == "sweep":
             for i, (x0, y0, x1, y1) in enumerate(task.lanes):
-                self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, lane=i))
+                n_ = math.hypot(x1 - x0, y1 - y0) or 1.0
+                self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, lane=i,
+                                     approach=((x1 - x0) / n_, (y1 - y0) / n_)))
                 n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.02) + 1)
                 pts = np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
                 self.legs.append(Leg("lane", (x1, y1), path=pts, speed_mps=speed, lane=i))
+        elif task.kind == "confirm" and task.lanes:
+            for x0, y0, x1, y1 in task.lanes:  # half passes that stop short of the candidate
+                n_ = math.hypot(x1 - x0, y1 - y0) or 1.0
+                self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, approach=((x1 - x0) / n_, (y1 - y0) / n_)))
+                pts = np.column_stack([np.linspace(x0, x1, 8), np.linspace(y0, y1, 8)])
+                self.legs.append(Leg("scan", (x1, y1), path=pts, speed_mps=speed))
         elif task.kind == "confirm" and task.goal is not None:
             self.legs.extend(self._confirm_legs(task.goal, speed))
         else:
@@ -163,7 +220,8 @@ class AgentCore:
         for ang in (math.pi / 2, -math.pi / 2, 0.0, math.pi):
             d = 0.12
             sx, sy = gx - d * math.cos(ang), gy - d * math.sin(ang)
-            ex, ey = gx + 0.02 * math.cos(ang), gy + 0.02 * math.sin(ang)
+            # h stops just short of the candidate: the body never reaches it even when the detector misses
+            ex, ey = gx - 0.01 * math.cos(ang), gy - 0.01 * math.sin(ang)
             if bool(self.grid.is_free(sx, sy)) and self.scenario.field.contains(ex, ey):
                 n = 8
                 pts = np.column_stack([np.linspace(sx, ex, n), np.linspace(sy, ey, n)])
@@ -181,10 +239,17 @@ class AgentCore:
 
     # -- planning ---------------------------------------------------------------------------------------------
     def _plan(self, leg: Leg, events: list[str]) -> np.ndarray | None:
-        """Plan a transit from point h (or the body centre when h is in a blocked cell) to the leg's target."""
+        """Plan a transit for the body centre on the inflated grid, then turn it into a path of point h.
+
+        The grid is the centre's free space. The centre's path P is planned from where the centre is; h is
+        made to follow P shifted forward by the detector offset along its tangent, so the centre, trailing h,
+        runs along P. A lane's start is where h must be, so the centre's target is one offset behind it.
+        """
         o = self.odom
-        hx, hy = o.h
-        start = (hx, hy) if bool(self.grid.is_free(hx, hy)) else (o.x, o.y)
+        start = self._nearest_free(o.x, o.y)
+        if start is None:
+            events.append("the robot is in a blocked cell with no free cell near it")
+            return None
         name = self.task.planner if self.task is not None else "astar"
         if self.task is not None and self.task.kind == "explore":
             name = "potential"
@@ -192,23 +257,102 @@ class AgentCore:
             planner = get_planner(name)
         except KeyError:
             planner = get_planner("astar")
-        res = planner.plan(self.grid, start, leg.target)
+        a = self.profile.detector_offset_m
+        goal = leg.target
+        if leg.approach is not None:
+            goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
+        else:
+            # a goal for h: the centre aims one offset short of it, along the way it comes from
+            d = math.hypot(goal[0] - start[0], goal[1] - start[1])
+            if d > a:
+                goal = (goal[0] - a * (goal[0] - start[0]) / d, goal[1] - a * (goal[1] - start[1]) / d)
+        goal = self._nearest_free(*goal, search_m=0.03) or goal
+        res = planner.plan(self.grid, start, goal)
         if not res.found and name != "astar":
             events.append(f"{name} planner: {res.outcome}; falling back to astar")
-            res = get_planner("astar").plan(self.grid, start, leg.target)
+            res = get_planner("astar").plan(self.grid, start, goal)
         if not res.found:
-            events.append(f"no path to {tuple(round(v, 3) for v in leg.target)}: {res.outcome} {res.message}")
+            events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
             return None
-        path = res.path_m
+        path = _prune_ends(np.asarray(res.path_m, dtype=float), 1.5 * self.grid.cell_m)
         if len(path) >= 3:
             sm = smooth_path(self.grid, path)
             if sm.collision_free:
-                path = sm.path_m
-        return np.asarray(path, dtype=float)
+                path = np.asarray(sm.path_m, dtype=float)
+        if len(path) >= 2:
+            d = path[min(len(path) - 1, 3)] - path[0]
+            if math.hypot(d[0], d[1]) > 1e-9:
+                leg.start_heading = math.atan2(d[1], d[0])  # the centre path's first direction
+        path = _h_path(path, a, o.phi)
+        # with an approach the closing turn on the spot (to the lane's heading) brings h onto the lane's start
+        return path
+
+    def _free_start(self) -> tuple[float, float] | None:
+        """Where to plan from: point h, else the body centre, else the free cell nearest the centre (the
+        odometry or a tracking error can leave the centre a few millimetres inside the inflated border)."""
+        o = self.odom
+        hx, hy = o.h
+        if bool(self.grid.is_free(hx, hy)):
+            return (hx, hy)
+        return self._nearest_free(o.x, o.y)
+
+    def _nearest_free(self, x: float, y: float, search_m: float = 0.06) -> tuple[float, float] | None:
+        """(x, y) if free, else the centre of the nearest free cell within search_m, else None."""
+        g = self.grid
+        if bool(g.is_free(x, y)):
+            return (x, y)
+        r0, c0 = (int(v) for v in g.world_to_cell(x, y))
+        k = int(math.ceil(search_m / g.cell_m))
+        rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
+        cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))
+        if not len(rows) or not len(cols):
+            return None
+        rr, cc = np.meshgrid(rows, cols, indexing="ij")
+        free = ~g.blocked[rr, cc]
+        if not free.any():
+            return None
+        d2 = np.where(free, (rr - r0) ** 2 + (cc - c0) ** 2, np.iinfo(np.int64).max)
+        i = np.unravel_index(int(np.argmin(d2)), d2.shape)
+        fx, fy = g.cell_to_world(rr[i], cc[i])
+        return (float(fx), float(fy))
+
+    def _contact_distance(self, x: float, y: float) -> float:
+        """Distance from a body-centre position to the nearest occupied cell (obstacles and mine keep-outs)."""
+        g = self.grid
+        if self._edt_version != g.version:
+            self._edt = ndimage.distance_transform_edt(~g.occupied) * g.cell_m
+            self._edt_version = g.version
+        r, c = (int(v) for v in g.world_to_cell(x, y))
+        if not (0 <= r < g.rows and 0 <= c < g.cols):
+            return 0.0
+        return float(self._edt[r, c])
+
+    def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
+        """Stop the motion that would bring the body into contact with an obstacle or a known mine's keep-out
+        within the stopping time (the arc of (u, w) is predicted a few steps ahead). Turning on the spot moves
+        the body nowhere, so it stays allowed."""
+        o = self.odom
+        t_stop = self.profile.stopping_time_s + self.profile.control_period_s
+        if abs(u) * t_stop < 1e-4:
+            return u, w, False
+        need = self.profile.body_radius_m + 0.5 * self.grid.cell_m
+        here = self._contact_distance(o.x, o.y)
+        x, y, phi = o.x, o.y, o.phi
+        steps = 4
+        dt = t_stop / steps
+        for _ in range(steps):
+            phi += w * dt
+            x += u * dt * math.cos(phi)
+            y += u * dt * math.sin(phi)
+            ahead = self._contact_distance(x, y)
+            if ahead < need and ahead < here - 1e-6:
+                return 0.0, w, True
+        return u, w, False
 
     def _start_leg(self, leg: Leg, events: list[str]) -> bool:
         """Make the leg's track; False when it cannot be done (no path)."""
         if leg.kind == "transit":
+            leg.start_heading = None
             path = self._plan(leg, events)
             if path is None:
                 return False
@@ -217,14 +361,30 @@ class AgentCore:
             path = leg.path
         leg.track = PathTrack.from_points(path)
         leg.progress_m = 0.0
+        leg.aligned = False
+        tr = leg.track
+        if leg.kind != "transit" and tr.length_m > 1e-6:
+            leg.start_heading = tr.locate(0.0)[2]  # fixed paths (lanes, scans) start along their direction
+        if leg.approach is not None:
+            leg.end_heading = math.atan2(leg.approach[1], leg.approach[0])
         return True
+
+    def _centres(self, tr: PathTrack, stations: np.ndarray) -> np.ndarray:
+        """Where the body centre will be when h is at these stations: one detector offset behind, along the
+        path (the grid is the centre's free space; h itself may go nearer the border than the body)."""
+        a = self.profile.detector_offset_m
+        out = np.empty((len(stations), 2))
+        for i, v in enumerate(stations):
+            x, y, beta, _ = tr.locate(float(v))
+            out[i] = (x - a * math.cos(beta), y - a * math.sin(beta))
+        return out
 
     def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
         if leg.track is None:
             return False
         tr = leg.track
-        s = np.linspace(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m), 12)
-        pts = np.array([tr.locate(v)[:2] for v in s])
+        s = np.arange(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m) + 1e-9, 0.01)
+        pts = self._centres(tr, s)
         return not bool(np.all(self.grid.is_free(pts[:, 0], pts[:, 1])))
 
     def _detour(self, leg: Leg, events: list[str]) -> bool:
@@ -239,7 +399,8 @@ class AgentCore:
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
         pts = np.array([tr.locate(v)[:2] for v in s]).reshape(-1, 2)
-        free = np.asarray(self.grid.is_free(pts[:, 0], pts[:, 1]), dtype=bool)
+        centres = self._centres(tr, s)
+        free = np.asarray(self.grid.is_free(centres[:, 0], centres[:, 1]), dtype=bool)
         blocked_idx = np.flatnonzero(~free)
         if len(blocked_idx) == 0:
             return True
@@ -255,8 +416,10 @@ class AgentCore:
             self.lanes_skipped += 1
             return False
         remainder = pts[rejoin:]
+        d = remainder[min(1, len(remainder) - 1)] - remainder[0]
+        nd = float(np.hypot(*d)) or 1.0
         detour = Leg("transit", (float(remainder[0, 0]), float(remainder[0, 1])), speed_mps=leg.speed_mps,
-                     lane=leg.lane)
+                     lane=leg.lane, approach=(float(d[0] / nd), float(d[1] / nd)))
         if not self._start_leg(detour, events):
             events.append(f"lane {leg.lane}: no detour around the blocked part, skipped")
             self.lanes_skipped += 1
@@ -286,8 +449,8 @@ class AgentCore:
                 continue
             if any(math.hypot(ox - rx, oy - ry) < p.body_radius_m + 0.04 for rx, ry, _, _ in self.others.values()):
                 continue
-            if any(float(s.distance(ox, oy)) < 0.03 for s in self.known_shapes):
-                continue  # a known obstacle seen again
+            if any(float(s.distance(ox, oy)) < 0.06 for s in self.known_shapes):
+                continue  # a known obstacle seen again (the cone's echo may come from off its axis)
             r_c, c_c = self.grid.world_to_cell(ox, oy)
             if self.grid.in_bounds_cell(r_c, c_c) and self.grid.occupied[int(r_c), int(c_c)]:
                 continue
@@ -318,18 +481,51 @@ class AgentCore:
         return True
 
     def _yield_to_others(self) -> bool:
-        """Right of way: stop when another robot is close ahead and has the right of way (the lower id)."""
+        """Right of way: stop while another robot stands on the next stretch of our path and either has the
+        right of way (the lower id) or is about to touch us. A robot beside the path is no reason to wait."""
+        if not self.legs or self.legs[0].track is None:
+            return False
         o = self.odom
+        leg = self.legs[0]
+        tr = leg.track
+        body = self.profile.body_radius_m
+        ahead = None
         for rid, (x, y, _phi, stamp) in self.others.items():
             if self.stamp_s - stamp > 2.0:
                 continue
             d = math.hypot(x - o.x, y - o.y)
             if d > self.profile.robot_clearance_m:
                 continue
-            bearing = abs(float(wrap_angle(math.atan2(y - o.y, x - o.x) - o.phi)))
-            if bearing < math.radians(70) and (rid < self.robot or d < 2.2 * self.profile.body_radius_m):
+            if ahead is None:
+                s = np.arange(leg.progress_m, min(leg.progress_m + self.profile.robot_clearance_m, tr.length_m)
+                              + 1e-9, 0.02)
+                ahead = self._centres(tr, s)
+            gap = float(np.min(np.hypot(ahead[:, 0] - x, ahead[:, 1] - y))) if len(ahead) else d
+            if gap > 2 * body + 0.02:
+                continue
+            if rid < self.robot or d < 2 * body + 0.05:
+                # the robot without the right of way makes room when the two are about to touch
+                self.make_room = rid < self.robot and d < 2 * body + 0.05
                 return True
         return False
+
+    def _replan_around_others(self, events: list[str]) -> None:
+        """Waited too long for a robot in the way: plan round it (an obstacle for this plan only); a lane is
+        left where the robot stands and re-joined beyond it."""
+        leg = self.legs[0]
+        saved = self.grid
+        tmp = self.grid.copy()
+        o = self.odom
+        for x, y, _phi, stamp in self.others.values():
+            if self.stamp_s - stamp <= 2.0 and math.hypot(x - o.x, y - o.y) < 2 * self.profile.robot_clearance_m:
+                tmp.add_disc(x, y, self.profile.body_radius_m + 0.01)
+        self.grid = tmp
+        try:
+            ok = self._start_leg(leg, events) if leg.kind == "transit" else self._detour(leg, events)
+        finally:
+            self.grid = saved
+        if ok:
+            events.append("planned round a robot in the way")
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry) -> TickResult:
@@ -360,17 +556,35 @@ class AgentCore:
                 if self.legs and self.legs[0].track is not None and self.backoff is None:
                     new_path = self.legs[0].track.points
             else:
-                if self._ranges(tel, detections) and self.legs and self._blocked_ahead(self.legs[0]):
+                self._ranges(tel, detections)
+                if self.grid.version != self.checked_version and self.legs and self._blocked_ahead(self.legs[0]):
                     events.append("obstacle on the path: replanning")
                     if not self._detour(self.legs[0], events):
                         self._drop_leg(events)
                     elif self.legs and self.legs[0].track is not None:
                         new_path = self.legs[0].track.points
+                self.checked_version = self.grid.version
                 u, w, gain, ex, ey, started = self._follow(events)
                 if started is not None:
                     new_path = started
+                u, w, stopped = self._safety_filter(u, w)
+                if stopped:
+                    self.safety_stops += 1
+                    if self.safety_stops % 10 == 0 and self.legs:
+                        events.append("safety stop: the body would touch an obstacle; replanning")
+                        if not self._detour(self.legs[0], events):
+                            self._drop_leg(events)
+                self.make_room = False
                 if self._yield_to_others():
                     u = w = 0.0
+                    self.wait_ticks += 1
+                    if self.make_room and self.wait_ticks > 5:
+                        # back straight off over the ground just swept; the safety filter still applies
+                        u, w, _ = self._safety_filter(-0.5 * self.safe_speed, 0.0)
+                    elif self.wait_ticks % 20 == 0 and self.legs:
+                        self._replan_around_others(events)
+                else:
+                    self.wait_ticks = 0
         else:
             self.metal_prev = tel.metal
         cmd = Command(robot=self.robot, tick=tel.tick, u_mps=float(u), w_radps=float(w))
@@ -409,7 +623,9 @@ class AgentCore:
     def _maybe_finish(self, events: list[str]) -> None:
         if not self.legs and self.state == "moving":
             self.state = "done"
-            self.task_state = "done"
+            # a sweep whose lanes could none of them be reached failed: the coordinator gives them to another
+            lanes = len(self.task.lanes) if self.task is not None and self.task.kind == "sweep" else 0
+            self.task_state = "failed" if lanes and self.lanes_done == 0 and self.lanes_skipped >= lanes else "done"
             if self.task is not None and self.task.kind in ("navigate", "explore", "home"):
                 self.goals_reached += 1
                 events.append(f"goal {self.task.goal} reached")
@@ -432,19 +648,35 @@ class AgentCore:
                 if not self._start_leg(leg, events):
                     self._drop_leg(events)
                     continue
+                if leg.kind != "transit" and self._blocked_ahead(leg, horizon_m=leg.track.length_m):
+                    # a lane over a known mine or obstacle: go round the blocked part
+                    if not self._detour(leg, events):
+                        self._drop_leg(events)
+                        continue
+                    leg = self.legs[0]
                 started = leg.track.points if leg.track is not None else None
             assert leg.track is not None
             o = self.odom
             if not leg.aligned:
-                turn = self._align(leg)
+                if leg.start_heading is not None:
+                    turn = self._turn_to(leg.start_heading)
+                    if turn is not None:
+                        return 0.0, turn, 0.0, 0.0, 0.0, started
+                leg.aligned = True
+            if leg.progress_m >= leg.track.length_m and leg.end_heading is not None:
+                turn = self._turn_to(leg.end_heading)
                 if turn is not None:
                     return 0.0, turn, 0.0, 0.0, 0.0, started
-                leg.aligned = True
+                self.legs.popleft()
+                continue
             tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=leg.speed_mps, tolerance_m=tol)
             leg.progress_m = out.progress_m
             if out.done or (out.at_end and out.error_m <= tol):
+                if leg.end_heading is not None:
+                    leg.progress_m = leg.track.length_m
+                    continue
                 self.legs.popleft()
                 if leg.kind == "lane" and (not self.legs or self.legs[0].lane != leg.lane):
                     self.lanes_done += 1
@@ -452,24 +684,15 @@ class AgentCore:
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started
 
-    def _align(self, leg: Leg) -> float | None:
-        """Turn on the spot first when the leg starts behind the robot (driving h backwards is unstable and
-        would put the body ahead of the detector). None when aligned."""
-        assert leg.track is not None
-        o = self.odom
-        tr = leg.track
-        tx, ty, _, _ = tr.locate(min(leg.progress_m + 2 * self.profile.detector_offset_m, tr.length_m))
-        hx, hy = o.h
-        if math.hypot(tx - hx, ty - hy) < 0.01:
+    def _turn_to(self, heading: float, tol_rad: float = 0.06) -> float | None:
+        """Angular speed that turns the robot on the spot toward `heading`; None once it is there. Turning on
+        the spot moves the body nowhere and sweeps h around it, so it is safe anywhere the robot already is;
+        it keeps h ahead of the body (following a path backwards would put the body ahead of the detector)."""
+        err = float(wrap_angle(heading - self.odom.phi))
+        if abs(err) < tol_rad:
             return None
-        err = float(wrap_angle(math.atan2(ty - o.y, tx - o.x) - o.phi))
-        if abs(err) < self.profile.align_threshold_rad and not leg.turning:
-            return None
-        if abs(err) < math.radians(20):
-            leg.turning = False
-            return None
-        leg.turning = True
-        w = max(-2.0, min(2.0, 3.0 * err))
+        # at least 0.8 rad/s: slower turns ask the wheels for speeds inside the motors' dead zone
+        w = math.copysign(max(0.8, min(2.0, 2.5 * abs(err))), err)
         return limit_wheels(0.0, w, self.profile)[1]
 
     def status(self, outbox: int = 0) -> Status:

@@ -80,6 +80,8 @@ class AgentService:
             for m in msg.mines:
                 if m.status != "rejected":
                     self.core.on_known_mine(m.x, m.y)
+                else:
+                    self.core.on_rejected_mine(m.x, m.y)
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def _on_telemetry(self, tel: Telemetry) -> None:

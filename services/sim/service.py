@@ -3,19 +3,25 @@
 Lockstep mode: every tick the simulator publishes each robot's Telemetry, then waits until every live robot's
 agent has answered that tick with a Command (a deadline after which a silent robot keeps its last command and is
 counted late), then steps. Real-time mode: steps on the wall clock, scaled by a speed factor.
+
+A robot in `hil_robots` runs its real firmware in simavr (services/sim/hil_bridge.py): no simulated Telemetry
+for it, no Command awaited over the bus; its agent talks to the firmware's pty, and its body moves from the
+wheel speeds of the harness's motor model.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from services.sim.core import SimCore
+from services.sim.hil_bridge import EVENT_KIND, FirmwareRobot, hil_key
 from shared.bus import Bus, QueryRefused, ZenohOptions
-from shared.messages import Command, MissionState
+from shared.messages import Command, Event, MissionState
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.sim")
@@ -30,6 +36,7 @@ class SimOptions:
     start_deadline_s: float = 60.0  # wall seconds to wait for every agent before starting anyway
     max_ticks: int | None = None
     stop_when_done: bool = True  # stop when the coordinator says the mission is done
+    hil_robots: dict[str, str] = field(default_factory=dict)  # robot id -> firmware ELF run in simavr
 
 
 class SimService:
@@ -53,7 +60,51 @@ class SimService:
         bus.watch(self.keys.alive_robots, self._on_alive)
         bus.subscribe(self.keys.mission_state, MissionState, self._on_mission)
         bus.queryable(self.keys.sim_world, self._world_query)
+        self.hil: dict[str, FirmwareRobot] = {}
+        try:
+            for rid, elf in opts.hil_robots.items():
+                if rid not in self.robots:
+                    raise ValueError(
+                        f"--hil {rid}={elf}: no robot {rid!r} in the scenario (known: {self.robots})"
+                    )
+                fw = FirmwareRobot(
+                    rid,
+                    elf,
+                    scenario.profile(scenario.robot(rid)),
+                    battery_v=self.core.telemetry(rid).battery_v,
+                )
+                self.hil[rid] = fw
+                log.info(
+                    "%s runs the firmware %s in simavr: its agent's link is serial:%s (debug serial0 %s)",
+                    rid,
+                    elf,
+                    fw.serial3,
+                    fw.serial0,
+                )
+                bus.queryable(hil_key(self.keys, rid), lambda key, params, fw=fw: self._hil_event(fw))
+                bus.put(self.keys.event, self._hil_event(fw))
+        except BaseException:
+            self.close_hil()
+            raise
         bus.token(self.keys.alive("sim"))
+
+    def _hil_event(self, fw: FirmwareRobot) -> Event:
+        return Event(
+            stamp_s=self.core.time_s,
+            source="sim",
+            kind=EVENT_KIND,
+            text=json.dumps(fw.summary()),
+            robot=fw.robot,
+        )
+
+    def close_hil(self) -> None:
+        """Stop every firmware robot's harness (its final counters logged and published)."""
+        for fw in self.hil.values():
+            if fw.proc.poll() is None:
+                summary = fw.summary()
+                log.info("%s firmware final %s", fw.robot, json.dumps(summary))
+                self.bus.put(self.keys.event, self._hil_event(fw))
+            fw.close()
 
     def _world_query(self, key: str, params: dict[str, str]):
         if params:
@@ -92,10 +143,12 @@ class SimService:
         """Every live robot has answered `tick` (or the loop is stopping)."""
         if self.stop.is_set() or self.mission_done:
             return True
-        return all(self.answered.get(r) == tick for r in self.alive if r in self.robots)
+        return all(self.answered.get(r) == tick for r in self.alive if r in self.robots and r not in self.hil)
 
     def _publish_tick(self) -> None:
         for tel in self.core.telemetries():
+            if tel.robot in self.hil:
+                continue  # its agent reads the firmware's own telemetry
             self.bus.put(self.keys.robot(tel.robot, "telemetry"), tel)
         truth = self.core.truth()
         self.bus.put(self.keys.sim_truth, truth)
@@ -114,7 +167,24 @@ class SimService:
                 self.opts.start_deadline_s,
             )
 
+    def _step_hil(self) -> None:
+        """Each firmware robot: this tick's true sensor inputs in, one control period of firmware, and its
+        wheel speeds set as the body's for the next core step."""
+        for rid, fw in self.hil.items():
+            with self.cond:
+                ranges, metal = self.core.sensor_inputs(rid)
+                battery_v = self.core.telemetry(rid).battery_v
+            wl, wr = fw.step(ranges, metal, battery_v=battery_v)
+            with self.cond:
+                self.core.set_wheel_override(rid, wl, wr)
+
     def run(self) -> int:
+        try:
+            return self._run()
+        finally:
+            self.close_hil()
+
+    def _run(self) -> int:
         if self.opts.lockstep:
             self._wait_start()
         period = self.period_s
@@ -124,14 +194,24 @@ class SimService:
                 break
             tick = self.core.tick
             self._publish_tick()
+            self._step_hil()
             if self.opts.lockstep:
                 deadline = time.monotonic() + self.opts.answer_deadline_s
+                for fw in self.hil.values():
+                    if not fw.wait_answer(max(0.0, deadline - time.monotonic())):
+                        self.late_commands += 1
                 with self.cond:
-                    self.cond.wait_for(lambda t=tick: self._answered(t), timeout=self.opts.answer_deadline_s)
-                    late = [r for r in self.alive if r in self.robots and self.answered.get(r) != tick]
+                    self.cond.wait_for(
+                        lambda t=tick: self._answered(t), timeout=max(0.0, deadline - time.monotonic())
+                    )
+                    late = [
+                        r
+                        for r in self.alive
+                        if r in self.robots and r not in self.hil and self.answered.get(r) != tick
+                    ]
                     if late and time.monotonic() >= deadline:
                         self.late_commands += len(late)
-                        self.core.late_commands = self.late_commands
+                    self.core.late_commands = self.late_commands
                     self.core.step()
             else:
                 with self.cond:

@@ -1,0 +1,455 @@
+"""The coordinator's mission logic, without the bus: events in, messages out, state in the SQLite store.
+
+navigate / explore: each robot its own goal from the scenario. sweep: boustrophedon lanes of point h grouped
+into work packages and assigned by travel cost (linear_sum_assignment for the batch, the cheapest open package
+when a robot finishes); coverage gaps become new packages until the coverage target; candidate mines get a
+confirm pass by another robot (or from another heading) before they are reported as confirmed. Robots that
+disappear give their unfinished work back to the pool. Every accepted detection is acknowledged, duplicates too
+(fusion is idempotent on (robot, seq)), so a robot's outbox empties.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from dataclasses import dataclass, field
+
+from services.coordinator.allocation import Allocator
+from services.coordinator.coverage import CoverageGrid
+from services.coordinator.fusion import DetectorModel, MineMap
+from services.coordinator.lanes import Lane, LaneParams, LanePlanner, WorkPackage, confirm_lane
+from services.coordinator.store import PackageRow, Store
+from shared.geometry import Circle
+from shared.kinematics import point_h
+from shared.messages import (
+    Detection,
+    DetectionAck,
+    Event,
+    MapSnapshot,
+    MapUpdate,
+    MissionState,
+    Pose,
+    Status,
+    Task,
+)
+from shared.scenario import Scenario
+
+log = logging.getLogger("swarm.coordinator")
+MAX_LOOKS_PER_CANDIDATE = 3
+
+
+@dataclass
+class RobotState:
+    robot: str
+    alive: bool = False
+    task: Task | None = None
+    acked: bool = False
+    last_sent_s: float = -1e9
+    state: str = "idle"
+    xy: tuple[float, float] = (0.0, 0.0)
+    phi: float = 0.0
+    last_h: tuple[float, float] | None = None
+    goals_reached: int = 0
+    finished: bool = False  # navigate/explore: its goal is reached
+    confirm_id: int | None = None  # the candidate it is confirming
+    parked: bool = False  # sent home for want of work
+
+
+@dataclass
+class Outbox:
+    """What the mission wants published, drained by the service after each event."""
+
+    tasks: list[Task] = field(default_factory=list)
+    acks: list[DetectionAck] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    map: MapUpdate | None = None
+
+
+def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
+    """Squared distance from each robot to each package's start (R, P). Squared, so that the batch prefers
+    assignments whose transits do not cross (a convex cost on a line is minimised by the sorted matching)."""
+    starts = np.array([p.start for p in packages], dtype=float).reshape(-1, 2)
+    d = robot_xy[:, None, :] - starts[None, :, :]
+    return (d**2).sum(axis=2)
+
+
+class Mission:
+    RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
+
+    def __init__(self, scenario: Scenario, store: Store):
+        self.scenario = scenario.resolved()
+        self.store = store
+        sc = self.scenario
+        self.profile = sc.profile(sc.robots[0])
+        self.kind = sc.mission.kind
+        self.bounds = sc.field.bounds
+        self.cell = sc.field.cell
+        self.robots = {r.id: RobotState(r.id, xy=(r.start[0], r.start[1]), phi=r.start[2]) for r in sc.robots}
+        self.stamp_s = 0.0
+        self.done = False
+        self.out = Outbox()
+        self.task_counter = 0
+        self.looks: dict[int, int] = {}  # candidate id -> confirm tasks sent
+        self.package_of_task: dict[str, int] = {}
+        self.failures: dict[int, int] = {}  # package id -> times a robot could not sweep it
+        params = LaneParams.from_profile(self.profile, sc.mission.lane_overlap)
+        self.lanes = LanePlanner(self.bounds, self.cell, sc.known_obstacles, params)
+        self.alloc = Allocator(cost_fn=travel_cost)
+        self.map = MineMap(self.bounds, self.cell, DetectorModel.from_profile(self.profile))
+        self.gap_rounds = 0
+        self.phase = "work"
+        self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
+        self.report: dict = {}
+        snap = store.load()
+        if snap.empty:
+            reach = self.lanes.reachable_mask() if self.kind == "sweep" else None
+            self.cov = CoverageGrid(self.bounds, self.cell, reach if reach is not None else self._free_mask())
+            if self.kind == "sweep":
+                plan = self.lanes.plan(len(sc.robots), packages_per_robot=4)
+                self.alloc.add(plan.packages)
+                self._save_packages(plan.packages)
+                self.report = plan.report
+            store.put_meta("scenario", sc.name)
+            store.put_meta("kind", self.kind)
+        else:
+            self._resume(snap)
+        self.map_version = -1
+
+    # -- persistence ------------------------------------------------------------------------------------------
+    def _free_mask(self):
+        free, _, _ = self.lanes.grids()
+        return free
+
+    def _save_packages(self, packages: list[WorkPackage]) -> None:
+        self.store.put_packages([
+            PackageRow(p.package_id, tuple(ln.as_tuple() for ln in p.lanes), self.alloc.state[p.package_id],
+                       self.alloc.owner.get(p.package_id)) for p in packages
+        ])
+
+    def _resume(self, snap) -> None:
+        """A restarted coordinator goes on where it was: packages, tasks, coverage and the map."""
+        meta = snap.meta
+        self.task_counter = int(meta.get("task_counter", 0))
+        self.gap_rounds = int(meta.get("gap_rounds", 0))
+        self.phase = meta.get("phase", "work")
+        self.looks = {int(k): v for k, v in meta.get("looks", {}).items()}
+        reach = self.lanes.reachable_mask() if self.kind == "sweep" else self._free_mask()
+        for ob in meta.get("obstacles", []):
+            self._obstacle_circles.append(tuple(ob))
+            self.lanes = self.lanes.with_obstacle(Circle(ob[0], ob[1], ob[2], known=True))
+        if meta.get("obstacles"):
+            reach = self.lanes.reachable_mask()
+        self.cov = CoverageGrid(self.bounds, self.cell, reach)
+        if "coverage" in snap.blobs:
+            self.cov.load_bytes(snap.blobs["coverage"])
+        if "minemap" in snap.blobs:
+            self.map = MineMap.from_bytes(snap.blobs["minemap"], self.bounds, self.cell,
+                                          DetectorModel.from_profile(self.profile))
+        for det in snap.detections:  # idempotent: those already in the saved map change nothing
+            self.map.add_detection(det.robot, det.seq, det.kind, det.x, det.y, det.size_m)
+        for p in snap.packages:
+            pkg = WorkPackage(p.package_id, tuple(Lane(*ln) for ln in p.lanes))
+            self.alloc.packages[p.package_id] = pkg
+            # a package in the hands of a robot when we crashed is open again: the robot gets it back when its
+            # status shows it, or another robot does
+            self.alloc.state[p.package_id] = "open" if p.state == "assigned" else p.state
+        for t in snap.tasks:
+            if t.state in ("sent", "active") and t.payload is not None and t.robot in self.robots:
+                task = Task.decode(t.payload)
+                rs = self.robots[t.robot]
+                rs.task, rs.acked = task, False
+                if t.package_id is not None and self.alloc.state.get(t.package_id) == "open":
+                    self.alloc.state[t.package_id] = "assigned"
+                    self.alloc.owner[t.package_id] = t.robot
+                    self.package_of_task[task.task_id] = t.package_id
+            elif t.state == "done" and t.kind in ("navigate", "explore") and t.robot in self.robots:
+                self.robots[t.robot].finished = True
+                self.robots[t.robot].goals_reached = 1
+        self.done = bool(meta.get("done", False))
+        self._event("resumed", f"resumed: {len(snap.detections)} detections, {self.alloc.remaining()} packages "
+                    f"left, coverage {self.cov.coverage():.3f}", "")
+
+    def checkpoint(self) -> None:
+        """Save the coverage grid, the map and the counters (the detections are saved as they come)."""
+        with self.store.batch():
+            self.store.put_blob("coverage", self.cov.to_bytes())
+            self.store.put_blob("minemap", self.map.to_bytes())
+            self.store.put_meta("task_counter", self.task_counter)
+            self.store.put_meta("gap_rounds", self.gap_rounds)
+            self.store.put_meta("phase", self.phase)
+            self.store.put_meta("looks", {str(k): v for k, v in self.looks.items()})
+            self.store.put_meta("done", self.done)
+            self.store.put_meta("obstacles", [list(c) for c in self._obstacle_circles])
+
+    # -- events -----------------------------------------------------------------------------------------------
+    def on_alive(self, robot: str, up: bool) -> None:
+        rs = self.robots.get(robot)
+        if rs is None:
+            log.warning("unknown robot %s: not in the scenario, ignored", robot)
+            return
+        if rs.alive == up:
+            return
+        rs.alive = up
+        if up:
+            self._event("robot_joined", f"robot {robot} is alive", robot)
+            rs.acked = False  # a (re)started agent gets its task again
+            self._give_work(rs)
+        else:
+            self._event("robot_lost", f"robot {robot} is gone: its work goes back to the pool", robot)
+            back = self.alloc.on_lost(robot)
+            for pid in back:
+                self.store.set_package(pid, "open", None)
+            if rs.task is not None and rs.task.kind in ("sweep", "confirm"):
+                self.store.set_task_state(rs.task.task_id, "lost", self.stamp_s)
+                rs.task = None
+            rs.confirm_id = None
+            self.cov.forget(robot)
+            self._assign_idle()
+
+    def on_status(self, st: Status) -> None:
+        rs = self.robots.get(st.robot)
+        if rs is None:
+            return
+        self.stamp_s = max(self.stamp_s, st.stamp_s)
+        rs.state = st.state
+        if rs.task is None or st.task_id != rs.task.task_id:
+            return
+        rs.acked = True
+        if st.task_state in ("done", "failed"):
+            task = rs.task
+            self.store.set_task_state(task.task_id, st.task_state, st.stamp_s)
+            rs.task = None
+            if task.kind in ("navigate", "explore"):
+                rs.finished = True
+                rs.goals_reached = max(rs.goals_reached, st.goals_reached, 1 if st.task_state == "done" else 0)
+                self._event("goal_reached" if st.task_state == "done" else "task_failed",
+                            f"robot {rs.robot} {st.task_state} task {task.task_id}", rs.robot)
+            elif task.kind == "sweep":
+                pid = self.package_of_task.pop(task.task_id, None)
+                if pid is not None and st.task_state == "failed" and self.failures.get(pid, 0) < 1:
+                    # the robot could reach none of its lanes (walled in by keep-outs, say): give it to another
+                    self.failures[pid] = self.failures.get(pid, 0) + 1
+                    self.alloc.state[pid] = "open"
+                    self.alloc.owner.pop(pid, None)
+                    self.store.set_package(pid, "open", None)
+                    self._event("package_failed", f"robot {rs.robot} could not sweep package {pid}", rs.robot)
+                    rs.parked = True  # not the same robot again at once
+                elif pid is not None:
+                    self.alloc.state[pid] = "done"
+                    self.store.set_package(pid, "done", rs.robot)
+                    self._event("package_done", f"robot {rs.robot} swept package {pid}", rs.robot)
+            elif task.kind == "confirm":
+                rs.confirm_id = None
+            if task.kind != "home":
+                rs.parked = False
+            self._give_work(rs)
+        elif st.task_state == "active":
+            self.store.set_task_state(rs.task.task_id, "active", st.stamp_s)
+
+    def on_pose(self, pose: Pose) -> None:
+        rs = self.robots.get(pose.robot)
+        if rs is None:
+            return
+        self.stamp_s = max(self.stamp_s, pose.stamp_s)
+        hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
+        rs.xy, rs.phi = (pose.x, pose.y), pose.phi
+        r = self.profile.detector_radius_m
+        self.cov.on_pose(pose.robot, hx, hy, r, pose.sweeping)
+        if pose.sweeping and not pose.metal and rs.last_h is not None:
+            step = math.hypot(hx - rs.last_h[0], hy - rs.last_h[1])
+            if step > 1e-4:
+                self.map.add_miss(hx, hy, step_m=step)
+        rs.last_h = (hx, hy)
+
+    def on_detection(self, det: Detection) -> None:
+        """Fuse (once per (robot, seq)), and acknowledge every time so the robot's outbox empties."""
+        self.stamp_s = max(self.stamp_s, det.stamp_s)
+        if det.robot not in self.robots:
+            return
+        new = self.store.add_detection(det)
+        if new:
+            rs = self.robots[det.robot]
+            self.map.add_detection(det.robot, det.seq, det.kind, det.x, det.y, det.size_m, heading_rad=rs.phi)
+            if det.kind == "metal":
+                self._event("detection", f"{det.robot} detected metal at ({det.x:.3f}, {det.y:.3f})", det.robot)
+        self.out.acks.append(DetectionAck(robot=det.robot, seq=det.seq))
+        if det.kind == "obstacle":
+            self._obstacles_changed()
+
+    def _obstacles_changed(self) -> None:
+        changed = self.map.pop_changed_obstacles()
+        if not changed or self.kind != "sweep":
+            return
+        for shape in changed:
+            self._obstacle_circles.append((shape.x, shape.y, shape.radius))
+            self.lanes = self.lanes.with_obstacle(shape)
+            for pid in self.alloc.open_ids():
+                pkg = self.alloc.packages[pid]
+                new_lanes = self.lanes.split(list(pkg.lanes), shape)
+                if tuple(new_lanes) != pkg.lanes:
+                    nid = self.alloc.next_id()
+                    new = [WorkPackage(nid, tuple(new_lanes))] if new_lanes else []
+                    self.alloc.replace(pid, new)
+                    self.store.set_package(pid, "dropped", None)
+                    self._save_packages(new)
+        self.cov.set_free(self.lanes.reachable_mask())
+
+    # -- work -------------------------------------------------------------------------------------------------
+    def _new_task(self, rs: RobotState, *, package_id: int | None = None, **kw) -> Task:
+        self.task_counter += 1
+        task = Task(task_id=f"t{self.task_counter}-{rs.robot}", robot=rs.robot,
+                    planner=self.scenario.mission.planner, issued_s=self.stamp_s, **kw)
+        rs.task, rs.acked, rs.last_sent_s = task, False, -1e9
+        pid = package_id
+        if pid is not None:
+            self.package_of_task[task.task_id] = pid
+        self.store.put_task(task.task_id, rs.robot, task.kind, "sent", package_id=pid, payload=task.encode(),
+                            updated_s=self.stamp_s)
+        return task
+
+    def _give_work(self, rs: RobotState) -> None:
+        if not rs.alive or self.done:
+            return
+        if rs.task is not None:
+            return  # it is still working on (or has not acknowledged) its task: re-sent by tick()
+        if self.kind in ("navigate", "explore"):
+            spec = self.scenario.robot(rs.robot)
+            if not rs.finished and spec.goal is not None:
+                self._new_task(rs, kind=self.kind, goal=spec.goal)
+                self._event("task_assigned", f"{self.kind} to {spec.goal} for {rs.robot}", rs.robot)
+            return
+        pid = self.alloc.give_next(rs.robot, rs.xy)
+        if pid is not None:
+            pkg = self.alloc.packages[pid]
+            self.store.set_package(pid, "assigned", rs.robot)
+            self._new_task(rs, package_id=pid, kind="sweep", lanes=tuple(ln.as_tuple() for ln in pkg.lanes))
+            self._event("task_assigned", f"package {pid} ({len(pkg.lanes)} lanes) to {rs.robot}", rs.robot)
+            return
+        self._confirm_work(rs)
+        if rs.task is None:
+            self._send_home(rs)
+
+    def _send_home(self, rs: RobotState) -> None:
+        """No work for this robot now: park it at its start, out of the others' lanes."""
+        spec = self.scenario.robot(rs.robot)
+        if math.hypot(rs.xy[0] - spec.start[0], rs.xy[1] - spec.start[1]) > 0.05 and not rs.parked:
+            rs.parked = True
+            self._new_task(rs, kind="home")
+
+    def _assign_idle(self) -> None:
+        for rs in self.robots.values():
+            if rs.alive and (rs.task is None or (rs.task.kind == "home" and self._work_open())):
+                if rs.task is not None:  # called back from parking: new work came up
+                    rs.task = None
+                rs.parked = False if rs.task is None and self._work_open() else rs.parked
+                self._give_work(rs)
+
+    def _work_open(self) -> bool:
+        return bool(self.alloc.open_ids())
+
+    def _confirm_work(self, rs: RobotState) -> None:
+        """A second look at a candidate, preferably by a robot that has not looked at it yet."""
+        busy = {r.confirm_id for r in self.robots.values() if r.confirm_id is not None}
+        best = None
+        for c in self.map.needs_look():
+            if c.mine_id in busy or self.looks.get(c.mine_id, 0) >= MAX_LOOKS_PER_CANDIDATE:
+                continue
+            looked = {r for r, _ in c.looks}
+            score = (rs.robot in looked, math.hypot(c.x - rs.xy[0], c.y - rs.xy[1]))
+            if best is None or score < best[0]:
+                best = (score, c)
+        if best is None:
+            return
+        c = best[1]
+        # across the first look's heading, from whichever side the body can approach
+        h0 = next((h for _, h in c.looks if h is not None), 0.0)
+        lane = None
+        for dh in (math.pi / 2, -math.pi / 2, math.pi, 0.0):
+            lane = confirm_lane(self.lanes, c.x, c.y, h0 + dh, uncertainty_m=0.01)
+            if lane is not None:
+                break
+        self.looks[c.mine_id] = self.looks.get(c.mine_id, 0) + 1
+        if lane is None:
+            return
+        rs.confirm_id = c.mine_id
+        self._new_task(rs, kind="confirm", goal=(c.x, c.y), lanes=(lane.as_tuple(),))
+        self._event("task_assigned", f"confirm candidate {c.mine_id} at ({c.x:.3f}, {c.y:.3f}) by {rs.robot}",
+                    rs.robot)
+
+    def _gap_work(self) -> bool:
+        """Coverage gaps become packages; True if some were made."""
+        if self.cov.coverage() >= self.scenario.mission.coverage_target or self.gap_rounds >= 3:
+            return False
+        self.gap_rounds += 1
+        pkgs, left = self.lanes.gap_packages(self.cov.gaps_to_mask(2), first_id=self.alloc.next_id())
+        if not pkgs:
+            return False
+        self.alloc.add(pkgs)
+        self._save_packages(pkgs)
+        self._event("gaps", f"coverage {self.cov.coverage():.3f}: {len(pkgs)} gap packages", "")
+        return True
+
+    # -- the periodic tick ------------------------------------------------------------------------------------
+    def tick(self, wall_s: float) -> list[Task]:
+        """Re-send unacknowledged tasks, hand out work, check the end; returns tasks to (re)send now."""
+        resend = []
+        for rs in self.robots.values():
+            if rs.alive and rs.task is not None and not rs.acked and wall_s - rs.last_sent_s > self.RESEND_S:
+                rs.last_sent_s = wall_s
+                resend.append(rs.task)
+        if self.done:
+            return resend
+        self._assign_idle()
+        working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
+        if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
+            if self._gap_work():
+                self._assign_idle()
+            elif not any(r.task is not None and r.task.kind != "home" for r in self.robots.values()):
+                open_c = [c for c in self.map.needs_look()
+                          if self.looks.get(c.mine_id, 0) < MAX_LOOKS_PER_CANDIDATE]
+                if not open_c or not any(r.alive for r in self.robots.values()):
+                    self._finish()
+        elif self.kind != "sweep" and all(r.finished for r in self.robots.values()):
+            self._finish()
+        return resend
+
+    def _finish(self) -> None:
+        self.done = True
+        self._event("mission_done", f"mission done: coverage {self.cov.coverage():.3f}, "
+                    f"{sum(1 for c in self.map.candidates if c.status == 'confirmed')} confirmed mines", "")
+        self.checkpoint()
+
+    # -- reports ----------------------------------------------------------------------------------------------
+    def map_update(self) -> MapUpdate:
+        return MapUpdate(stamp_s=self.stamp_s, coverage=float(min(1.0, self.cov.coverage())),
+                         mines=tuple(self.map.mine_records()), obstacles=tuple(self.map.obstacle_records()))
+
+    def snapshot(self) -> MapSnapshot:
+        rows, cols = self.cov.rows, self.cov.cols
+        return MapSnapshot(stamp_s=self.stamp_s, origin=(self.bounds[0], self.bounds[1]), cell_m=self.cell,
+                           rows=int(rows), cols=int(cols), coverage_grid=self.cov.to_bytes(),
+                           probability_grid=self.map.probability_bytes(),
+                           coverage=float(min(1.0, self.cov.coverage())), mines=tuple(self.map.mine_records()),
+                           obstacles=tuple(self.map.obstacle_records()))
+
+    def state(self) -> MissionState:
+        return MissionState(
+            stamp_s=self.stamp_s, scenario=self.scenario.name, kind=self.kind, done=self.done,
+            robots=tuple(sorted(r for r, v in self.robots.items() if v.alive)),
+            goals_reached=sum(v.goals_reached for v in self.robots.values()),
+            coverage=float(min(1.0, self.cov.coverage())),
+            tasks_open=self.alloc.remaining() + sum(1 for v in self.robots.values() if v.task is not None),
+            detections=self.store.detection_count(),
+        )
+
+    def _event(self, kind: str, text: str, robot: str) -> None:
+        log.info("%s", text)
+        self.out.events.append(Event(stamp_s=self.stamp_s, source="coordinator", kind=kind, text=text[:4000],
+                                     robot=robot))
+
+    def drain(self) -> Outbox:
+        out, self.out = self.out, Outbox()
+        return out
+
