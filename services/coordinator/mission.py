@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
-from dataclasses import dataclass, field
 
 from services.coordinator.allocation import Allocator
 from services.coordinator.coverage import CoverageGrid

@@ -30,11 +30,46 @@ def _wait_done(bus: Bus, timeout_s: float) -> MissionState:
     return next(m for m in box if m.done)
 
 
-def test_services_survive_garbage_on_every_key_and_finish(services, bus: Bus):
-    scn = load_scenario(None)
-    coord = services("coordinator", "coordinator")
-    sim = services("sim", "sim")
-    agents = [services(f"agent-{r.id}", "agent", "--robot", r.id) for r in scn.robots]
+NAVIGATE = """
+name = "navigate-arena"
+[field]
+width = 1.8
+height = 1.5
+[[obstacles]]
+x = 0.9
+y = 1.2
+radius = 0.06
+known = true
+[[robots]]
+id = "r1"
+start = [0.1, 0.1, 0.0]
+goal = [1.6, 0.7]
+[[robots]]
+id = "r2"
+start = [0.1, 0.3, 0.0]
+goal = [1.6, 1.0]
+[[robots]]
+id = "r3"
+start = [0.1, 0.5, 0.0]
+goal = [1.3, 1.35]
+[mission]
+kind = "navigate"
+planner = "astar"
+"""
+
+
+def navigate_scenario(tmp_path) -> str:
+    p = tmp_path / "navigate.toml"
+    p.write_text(NAVIGATE)
+    return str(p)
+
+
+def test_services_survive_garbage_on_every_key_and_finish(services, bus: Bus, tmp_path):
+    path = navigate_scenario(tmp_path)
+    scn = load_scenario(path)
+    coord = services("coordinator", "coordinator", "--scenario", path)
+    sim = services("sim", "sim", "--scenario", path)
+    agents = [services(f"agent-{r.id}", "agent", "--robot", r.id, "--scenario", path) for r in scn.robots]
     bus.wait_alive(bus.keys.alive_robots, count=len(scn.robots), timeout_s=30.0)
     bus.wait_alive(bus.keys.alive("coordinator"), timeout_s=30.0)
     k = bus.keys
@@ -54,9 +89,10 @@ def test_services_survive_garbage_on_every_key_and_finish(services, bus: Bus):
         assert "rejected payload" in svc.logs(), f"{svc.args[0]} did not report the garbage"
 
 
-def test_swarm_up_json_summary():
+def test_swarm_up_json_summary(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--viewer", "none", "--json"], cwd=REPO, capture_output=True,
+        [sys.executable, "-m", "services.cli", "up", "--viewer", "none", "--json", "--scenario",
+         navigate_scenario(tmp_path)], cwd=REPO, capture_output=True,
         timeout=240, env={**os.environ, "SWARM_RUN_DIR": str(REPO / "swarm-runs" / "test-up")},
     )
     assert out.returncode == 0, out.stderr.decode()[-3000:]
@@ -69,9 +105,10 @@ def test_swarm_up_json_summary():
     assert doc["mines_run_over_known"] == 0
 
 
-def test_swarm_up_with_connect_uses_that_router(router_endpoint, fleet):
+def test_swarm_up_with_connect_uses_that_router(router_endpoint, fleet, tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--viewer", "none", "--json", "--robots", "2",
+        [sys.executable, "-m", "services.cli", "up", "--viewer", "none", "--json", "--robots", "2", "--scenario",
+         navigate_scenario(tmp_path),
          "--connect", router_endpoint, "--fleet", fleet],
         cwd=REPO, capture_output=True, timeout=240,
         env={**os.environ, "SWARM_RUN_DIR": str(REPO / "swarm-runs" / "test-up-connect")},
