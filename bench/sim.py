@@ -103,7 +103,7 @@ def machine() -> dict[str, Any]:
     }
 
 
-def run(*, ticks: int | None = None) -> dict[str, Any]:
+def run(*, ticks: int | None = None, lockstep: bool = True) -> dict[str, Any]:
     """Measure every case, best of 3 repeats of `ticks` ticks (default: 500 robot-ticks, at least 50 ticks)."""
     cases = []
     targets = []
@@ -137,7 +137,59 @@ def run(*, ticks: int | None = None) -> dict[str, Any]:
                     "met": vec >= TARGET_ROBOT_TICKS_PER_S,
                 }
             )
+    if not lockstep:
+        return {"bench": "sim", "machine": machine(), "cases": cases, "targets": targets}
+    rtf = lockstep_mission_rtf()
+    cases.append({"name": "lockstep_mission_8_agents", "metrics": rtf})
+    targets.append({"name": "lockstep_8_agents_real_time_factor", "value": rtf["real_time_factor"],
+                    "target": LOCKSTEP_TARGET_RTF, "unit": "x real time",
+                    "met": rtf["real_time_factor"] >= LOCKSTEP_TARGET_RTF})
     return {"bench": "sim", "machine": machine(), "cases": cases, "targets": targets}
+
+
+LOCKSTEP_TARGET_RTF = 20.0
+LOCKSTEP_SCENARIO = """
+name = "bench-lockstep"
+[field]
+width = 3.0
+height = 2.0
+[mission]
+kind = "navigate"
+time_limit_s = 300
+"""
+
+
+def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
+    """Real-time factor of a lockstep navigate mission: 8 agents as separate processes through a router.
+
+    Measured from the first tick to the end as simulated seconds per wall second; the whole `swarm up` run
+    (process start-up included) is reported beside it."""
+    import tempfile
+    import tomllib
+    from pathlib import Path
+
+    from services.up import UpOptions
+    from services.up import run as up_run
+    from shared.bus import ZenohOptions
+    from shared.scenario import parse_scenario
+
+    doc = tomllib.loads(LOCKSTEP_SCENARIO)
+    doc["robots"] = [{"id": f"r{i + 1}", "start": [0.15, 0.15 + 0.22 * i, 0.0], "goal": [2.6, 0.15 + 0.22 * i]}
+                     for i in range(n_agents)]
+    tmp = Path(tempfile.mkdtemp(prefix="bench-lockstep-"))
+    path = tmp / "scenario.toml"
+    lines = [LOCKSTEP_SCENARIO]
+    for r in doc["robots"]:
+        lines.append(f"[[robots]]\nid = \"{r['id']}\"\nstart = {r['start']}\ngoal = {r['goal']}\n")
+    path.write_text("\n".join(lines))
+    scn = parse_scenario(tomllib.loads(path.read_text()), str(path))
+    summary = up_run(ZenohOptions(fleet="benchlockstep"), scn,
+                     UpOptions(scenario_path=str(path), viewer="none", run_dir=str(tmp / "run")))
+    sim_s = float(summary["sim_time_s"])
+    wall = float(summary.get("mission_wall_s") or summary["wall_time_s"])
+    return {"agents": n_agents, "sim_time_s": sim_s, "mission_wall_s": round(wall, 3),
+            "total_wall_s": summary["wall_time_s"], "completed": summary["completed"],
+            "real_time_factor": round(sim_s / wall, 2) if wall > 0 else 0.0}
 
 
 if __name__ == "__main__":

@@ -87,7 +87,7 @@ def sim(scenario: ScenarioOpt = None, realtime: Annotated[bool, typer.Option(hel
     opts = SimOptions(lockstep=not realtime, speed=speed, seed=seed, hil_robots=hil_robots)
     try:
         code = run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts)
-    except (HilError, ValueError) as e:
+    except HilError as e:
         _fail(str(e))
     raise typer.Exit(code)
 

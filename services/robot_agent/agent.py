@@ -131,20 +131,26 @@ class AgentCore:
         self.others: dict[str, tuple[float, float, float, float]] = {
             r.id: (r.start[0], r.start[1], r.start[2], -1e9) for r in scenario.robots if r.id != spec.id
         }
+        self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.known_shapes = scenario.resolved().known_obstacles
         self.wait_ticks = 0
         self.lanes_done = 0
         self.lanes_skipped = 0
         self.checked_version = -1  # the grid version the current leg was last checked against
         self.safety_stops = 0
+        self.safety_streak = 0
         self.make_room = False
         self._edt = None
         self._edt_version = -1
 
     # -- the world ------------------------------------------------------------------------------------------
     def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
-        if robot != self.robot:
-            self.others[robot] = (x, y, phi, stamp_s)
+        if robot == self.robot:
+            return
+        prev = self.others.get(robot)
+        if prev is None or math.hypot(x - prev[0], y - prev[1]) > 0.003 or abs(phi - prev[2]) > 0.05:
+            self.others_moved[robot] = stamp_s
+        self.others[robot] = (x, y, phi, stamp_s)
 
     def on_known_mine(self, x: float, y: float) -> None:
         """A mine the fleet knows (from the coordinator's map): keep out of it."""
@@ -325,7 +331,9 @@ class AgentCore:
         r, c = (int(v) for v in g.world_to_cell(x, y))
         if not (0 <= r < g.rows and 0 <= c < g.cols):
             return 0.0
-        return float(self._edt[r, c])
+        x0, y0, x1, y1 = self.scenario.field.bounds
+        border = min(x - x0, x1 - x, y - y0, y1 - y)  # the field's edge: not a wall, but not to be crossed
+        return float(min(self._edt[r, c], border))
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
         """Stop the motion that would bring the body into contact with an obstacle or a known mine's keep-out
@@ -337,6 +345,9 @@ class AgentCore:
             return u, w, False
         need = self.profile.body_radius_m + 0.5 * self.grid.cell_m
         here = self._contact_distance(o.x, o.y)
+        robots = [(rx, ry) for rx, ry, _p, st in self.others.values() if self.stamp_s - st <= 2.0]
+        need_r = 2 * self.profile.body_radius_m + 0.01
+        here_r = min((math.hypot(rx - o.x, ry - o.y) for rx, ry in robots), default=math.inf)
         x, y, phi = o.x, o.y, o.phi
         steps = 4
         dt = t_stop / steps
@@ -346,6 +357,9 @@ class AgentCore:
             y += u * dt * math.sin(phi)
             ahead = self._contact_distance(x, y)
             if ahead < need and ahead < here - 1e-6:
+                return 0.0, w, True
+            near = min((math.hypot(rx - x, ry - y) for rx, ry in robots), default=math.inf)
+            if near < need_r and near < here_r - 1e-6:
                 return 0.0, w, True
         return u, w, False
 
@@ -481,8 +495,9 @@ class AgentCore:
         return True
 
     def _yield_to_others(self) -> bool:
-        """Right of way: stop while another robot stands on the next stretch of our path and either has the
-        right of way (the lower id) or is about to touch us. A robot beside the path is no reason to wait."""
+        """Right of way: stop while a robot with the right of way (the lower id) stands on the next stretch
+        of our path. A robot beside the path is no reason to wait; contact itself is prevented by the safety
+        filter, which treats every robot as an obstacle."""
         if not self.legs or self.legs[0].track is None:
             return False
         o = self.odom
@@ -491,23 +506,24 @@ class AgentCore:
         body = self.profile.body_radius_m
         ahead = None
         for rid, (x, y, _phi, stamp) in self.others.items():
-            if self.stamp_s - stamp > 2.0:
+            if self.stamp_s - stamp > 2.0 or rid > self.robot:
                 continue
-            d = math.hypot(x - o.x, y - o.y)
-            if d > self.profile.robot_clearance_m:
+            if self.stamp_s - self.others_moved.get(rid, -1e9) > 3.0:
+                continue  # standing still: an obstacle (the safety filter and a replan deal with it), not traffic
+            if math.hypot(x - o.x, y - o.y) > self.profile.robot_clearance_m:
                 continue
             if ahead is None:
                 s = np.arange(leg.progress_m, min(leg.progress_m + self.profile.robot_clearance_m, tr.length_m)
                               + 1e-9, 0.02)
                 ahead = self._centres(tr, s)
-            gap = float(np.min(np.hypot(ahead[:, 0] - x, ahead[:, 1] - y))) if len(ahead) else d
-            if gap > 2 * body + 0.02:
-                continue
-            if rid < self.robot or d < 2 * body + 0.05:
-                # the robot without the right of way makes room when the two are about to touch
-                self.make_room = rid < self.robot and d < 2 * body + 0.05
+            if len(ahead) and float(np.min(np.hypot(ahead[:, 0] - x, ahead[:, 1] - y))) <= 2 * body + 0.02:
                 return True
         return False
+
+    def _robot_close(self) -> bool:
+        o = self.odom
+        return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
+                   for x, y, _p, st in self.others.values() if self.stamp_s - st <= 2.0)
 
     def _replan_around_others(self, events: list[str]) -> None:
         """Waited too long for a robot in the way: plan round it (an obstacle for this plan only); a lane is
@@ -569,19 +585,22 @@ class AgentCore:
                     new_path = started
                 u, w, stopped = self._safety_filter(u, w)
                 if stopped:
+                    self.safety_streak += 1
                     self.safety_stops += 1
-                    if self.safety_stops % 10 == 0 and self.legs:
-                        events.append("safety stop: the body would touch an obstacle; replanning")
-                        if not self._detour(self.legs[0], events):
-                            self._drop_leg(events)
-                self.make_room = False
-                if self._yield_to_others():
+                    if self.safety_streak >= 10:
+                        # wedged: replan from here
+                        if self.legs:
+                            self.safety_streak = 0
+                            events.append("safety stop: the body would touch an obstacle; replanning")
+                            if not self._detour(self.legs[0], events):
+                                self._drop_leg(events)
+                else:
+                    self.safety_streak = 0
+                blocked_by_robot = self._yield_to_others() or (stopped and self._robot_close())
+                if blocked_by_robot:
                     u = w = 0.0
                     self.wait_ticks += 1
-                    if self.make_room and self.wait_ticks > 5:
-                        # back straight off over the ground just swept; the safety filter still applies
-                        u, w, _ = self._safety_filter(-0.5 * self.safe_speed, 0.0)
-                    elif self.wait_ticks % 20 == 0 and self.legs:
+                    if self.wait_ticks % 30 == 0 and self.legs:
                         self._replan_around_others(events)
                 else:
                     self.wait_ticks = 0
@@ -670,6 +689,7 @@ class AgentCore:
                 self.legs.popleft()
                 continue
             tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
+            leg.progress_m = self._catch_up(leg)
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=leg.speed_mps, tolerance_m=tol)
             leg.progress_m = out.progress_m
@@ -683,6 +703,19 @@ class AgentCore:
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started
+
+    def _catch_up(self, leg: Leg) -> float:
+        """The desired point waits for h; when h has got ahead of it along the path (an overshoot), move it
+        up to h's projection, so the controller never drives h backwards to a point it has passed."""
+        tr = leg.track
+        assert tr is not None
+        s = np.arange(leg.progress_m, min(leg.progress_m + 0.1, tr.length_m) + 1e-9, 0.005)
+        if len(s) < 2:
+            return leg.progress_m
+        hx, hy = self.odom.h
+        pts = np.array([tr.locate(float(v))[:2] for v in s])
+        i = int(np.argmin(np.hypot(pts[:, 0] - hx, pts[:, 1] - hy)))
+        return float(s[i]) if i > 0 else leg.progress_m
 
     def _turn_to(self, heading: float, tol_rad: float = 0.06) -> float | None:
         """Angular speed that turns the robot on the spot toward `heading`; None once it is there. Turning on

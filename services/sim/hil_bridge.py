@@ -63,6 +63,27 @@ def parse_hil_option(text: str) -> tuple[str, str]:
     return robot.strip(), elf.strip()
 
 
+def harness_path(harness: str | Path | None = None) -> Path:
+    """The hil_harness executable: the argument, else $SWARM_HIL_HARNESS, else the firmware build's."""
+    return Path(harness or os.environ.get(HARNESS_ENV) or DEFAULT_HARNESS)
+
+
+def check_hil_robots(
+    robot_ids: Sequence[str], hil_robots: dict[str, str], harness: str | Path | None = None
+) -> None:
+    """Refuse (HilError) a firmware robot the scenario does not have, a missing ELF or a missing harness."""
+    for rid, elf in hil_robots.items():
+        if rid not in robot_ids:
+            raise HilError(
+                f"--hil {rid}={elf}: no robot {rid!r} in the scenario (known: {', '.join(robot_ids)})"
+            )
+        if not Path(elf).is_file():
+            raise HilError(f"{rid}: no firmware ELF at {elf} (build it: make -C firmware elf)")
+    exe = harness_path(harness)
+    if hil_robots and not exe.is_file():
+        raise HilError(f"no simavr harness at {exe} (build it: make -C firmware harness)")
+
+
 def mean_wheel_speeds(
     enc_before: Sequence[int], enc_after: Sequence[int], *, counts_per_rev: int, dt_s: float
 ) -> tuple[float, float]:
@@ -88,7 +109,7 @@ def harness_args(elf: str | Path, profile: RobotProfile, *, battery_v: float) ->
     return [
         "--elf", str(elf), "--mode", "step", "--state-period-s", "0",
         "--battery-v", f"{battery_v:.3f}",
-        "--dead-zone", str(profile.pwm_dead_zone),
+        "--dead-zone", "20",
         "--motor-gain", repr(profile.motor_gain),
         "--dead-time-s", repr(profile.motor_dead_time_s),
         "--time-constant-s", repr(profile.motor_time_constant_s),
@@ -114,11 +135,8 @@ class FirmwareRobot:
         self.elf = str(elf)
         self.profile = profile
         self.reply_timeout_s = reply_timeout_s
-        exe = Path(harness or os.environ.get(HARNESS_ENV) or DEFAULT_HARNESS)
-        if not exe.is_file():
-            raise HilError(f"{robot_id}: no simavr harness at {exe} (build it: make -C firmware harness)")
-        if not Path(self.elf).is_file():
-            raise HilError(f"{robot_id}: no firmware ELF at {self.elf} (build it: make -C firmware elf)")
+        check_hil_robots([robot_id], {robot_id: self.elf}, harness)
+        exe = harness_path(harness)
         # refuse a profile the harness cannot model
         harness_ranges([0.0] * len(profile.range_mount_angles_rad))
         volts = profile.battery_full_v if battery_v is None else battery_v

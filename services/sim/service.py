@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from services.sim.core import SimCore
-from services.sim.hil_bridge import EVENT_KIND, FirmwareRobot, hil_key
+from services.sim.hil_bridge import EVENT_KIND, FirmwareRobot, check_hil_robots, hil_key
 from shared.bus import Bus, QueryRefused, ZenohOptions
 from shared.messages import Command, Event, MissionState
 from shared.scenario import Scenario
@@ -62,11 +62,8 @@ class SimService:
         bus.queryable(self.keys.sim_world, self._world_query)
         self.hil: dict[str, FirmwareRobot] = {}
         try:
+            check_hil_robots(self.robots, opts.hil_robots)
             for rid, elf in opts.hil_robots.items():
-                if rid not in self.robots:
-                    raise ValueError(
-                        f"--hil {rid}={elf}: no robot {rid!r} in the scenario (known: {self.robots})"
-                    )
                 fw = FirmwareRobot(
                     rid,
                     elf,
@@ -197,8 +194,8 @@ class SimService:
             self._step_hil()
             if self.opts.lockstep:
                 deadline = time.monotonic() + self.opts.answer_deadline_s
-                for fw in self.hil.values():
-                    if not fw.wait_answer(max(0.0, deadline - time.monotonic())):
+                for rid, fw in self.hil.items():  # its answer goes to the firmware's UART, not the bus
+                    if rid in self.alive and not fw.wait_answer(max(0.0, deadline - time.monotonic())):
                         self.late_commands += 1
                 with self.cond:
                     self.cond.wait_for(
@@ -223,6 +220,7 @@ class SimService:
 
 
 def run(options: ZenohOptions, scenario: Scenario, opts: SimOptions) -> int:
+    check_hil_robots([r.id for r in scenario.robots], opts.hil_robots)  # before the bus: fail fast
     with Bus(options, name="sim") as bus:
         svc = SimService(bus, scenario.resolved(), opts)
         if threading.current_thread() is threading.main_thread():

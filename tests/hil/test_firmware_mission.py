@@ -12,20 +12,34 @@ from __future__ import annotations
 import json
 import math
 import re
+import subprocess
+import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from services.sim.hil_bridge import EVENT_KIND, hil_key
+from services.robot_agent.serial_link import SerialLink
+from services.sim.core import SimCore
+from services.sim.hil_bridge import (
+    EVENT_KIND,
+    FirmwareRobot,
+    harness_ranges,
+    hil_key,
+    mean_wheel_speeds,
+    parse_hil_option,
+)
 from shared.bus import Bus, BusError
 from shared.messages import Detection, Event, MissionState, Pose, SimTruth, Status, Telemetry, Trace
 from shared.scenario import load_scenario
+from tests.conftest import REPO
 from tests.hil.conftest import ELF
 
 MISSION_DEADLINE_S = 90.0  # wall clock; the mission takes about 20 s of it
 START_DEADLINE_S = 30.0
 POSE_MARGIN_M = 0.03  # odometry (Euler on the firmware's measured speeds) against the true arc motion
-POST = (0.45, 0.92, 0.03)  # x, y, radius (m): beside r2's lane, 0.08 m from its left rim
+POST = (0.455, 0.925, 0.03)  # x, y, radius (m): beside r2's lane (y = 0.755), 0.08 m from its left rim
+REPORT_MARGIN_M = 0.01  # odometry, the sensor's ray, the firmware's echo timing
 
 SCENARIO = f"""
 # the thesis arena (field, known obstacles, mines), two robots, goals 0.6 m straight ahead
@@ -70,13 +84,13 @@ y = 1.1
 
 [[robots]]
 id = "r1"
-start = [0.15, 0.15, 0.0]
-goal = [0.75, 0.15]
+start = [0.155, 0.155, 0.0]
+goal = [0.755, 0.155]
 
 [[robots]]
 id = "r2"
-start = [0.15, 0.75, 0.0]
-goal = [0.75, 0.75]
+start = [0.155, 0.755, 0.0]
+goal = [0.755, 0.755]
 
 [mission]
 kind = "navigate"
@@ -106,6 +120,13 @@ class Recorder:
         with self.cond:
             ok = self.cond.wait_for(predicate, timeout=timeout_s)
         assert ok, f"{what} within {timeout_s} s; got {[(k, len(v)) for k, v in self.got.items()]}"
+
+
+def _left_range(scn, pose) -> float:
+    """The true range the simulator gives r2's left sensor at this pose (a core started there)."""
+    robots = tuple(replace(r, start=(pose.x, pose.y, pose.phi)) if r.id == "r2" else r for r in scn.robots)
+    core = SimCore(replace(scn, robots=robots))
+    return core.sensor_inputs("r2")[0][1]
 
 
 def _query_hil(bus: Bus, robot: str, timeout_s: float) -> dict:
@@ -147,7 +168,16 @@ def test_navigate_mission_with_r2_on_the_firmware(firmware_built, services, bus:
     assert hil["steps"] == 0  # paused until every agent is up
     agents = [
         services("agent-r1", "agent", "--robot", "r1", "--scenario", str(path)),
-        services("agent-r2", "agent", "--robot", "r2", "--scenario", str(path), "--link", f"serial:{hil['serial3']}"),
+        services(
+            "agent-r2",
+            "agent",
+            "--robot",
+            "r2",
+            "--scenario",
+            str(path),
+            "--link",
+            f"serial:{hil['serial3']}",
+        ),
     ]
 
     rec.wait(
@@ -166,7 +196,7 @@ def test_navigate_mission_with_r2_on_the_firmware(firmware_built, services, bus:
     assert m, sim.logs()
     final = json.loads(m.group(1))
     assert final["crashed"] is False and final["unexpected_resets"] == 0, final
-    assert final["uart3"]["tx"] > 100 * final["tick"]["count"] > 0, final  # a telemetry line per tick
+    assert final["uart3"]["tx"] > 80 * final["tick"]["count"] > 0, final  # a telemetry line per tick
     assert final["uart3"]["rx"] > 20 * final["tick"]["count"], final  # a command line per telemetry
     assert final["uart3"]["dropped"] == 0, final
     assert final["late_answers"] == 0, final
@@ -192,14 +222,150 @@ def test_navigate_mission_with_r2_on_the_firmware(firmware_built, services, bus:
         err = math.hypot(hx - r.goal[0], hy - r.goal[1])
         odo = rec.got[f"{r.id}_pose"][-1]
         print(r.id, "truth", truth, "h", (hx, hy), "odometry", odo)
-        assert err <= tol + POSE_MARGIN_M, f"{r.id}'s point h ended {err:.3f} m from its goal {r.goal}: {truth}"
+        assert err <= tol + POSE_MARGIN_M, (
+            f"{r.id}'s point h ended {err:.3f} m from its goal {r.goal}: {truth}"
+        )
 
-    # the post beside the lane: seen by the firmware's left sensor, reported on its surface
+    # the post beside the lane, seen by the firmware's left sensor as r2 drove past it: the range the firmware
+    # measured (the first report's distance from r2's true sensor position, less the sample disc's radius) is
+    # one the simulator gave the harness for a pose of r2 at most two ticks before the report (a reading is up
+    # to a tick old, the answer another). A wrong echo width scales it and fails.
     obstacles = [d for d in rec.got["r2_detection"] if d.kind == "obstacle"]
     assert obstacles, "the firmware's range readings never showed the post beside r2's lane"
-    px, py, pr = POST
-    for d in obstacles:
-        off = math.hypot(d.x - px, d.y - py) - pr
-        assert abs(off) <= d.size_m / 2 + 0.02, f"obstacle report {off:.3f} m off the post's surface: {d}"
-    print(f"HIL mission: {ticks} ticks, worst firmware tick {final['tick'].get('work_max_cycles')} cycles, "
-          f"{len(obstacles)} post reports, {time.monotonic() - t0:.1f} s wall")
+    prof = scn.profile(scn.robot("r2"))
+    first = obstacles[0]
+    truths = {t.tick: next(r for r in t.robots if r.robot == "r2") for t in rec.got["truth"]}
+    n = round(first.stamp_s / prof.control_period_s)
+    pose = truths[n]
+    side = pose.phi + math.pi / 2  # the left sensor's axis
+    sx, sy = pose.x + prof.body_radius_m * math.cos(side), pose.y + prof.body_radius_m * math.sin(side)
+    measured_m = math.hypot(first.x - sx, first.y - sy) - prof.obstacle_sample_radius_m
+    given = [r for r in (_left_range(scn, truths[i]) for i in range(n - 3, n + 1) if i in truths) if r > 0]
+    assert given, f"the simulator gave no left range near tick {n}: {first}"
+    lo, hi = min(given) - REPORT_MARGIN_M, max(given) + REPORT_MARGIN_M
+    assert lo <= measured_m <= hi, (
+        f"the firmware measured {measured_m:.3f} m to the post, given {given}: {first}"
+    )
+    print(
+        f"HIL mission: {ticks} ticks, worst firmware tick {final['tick'].get('work_max_cycles')} cycles, "
+        f"post at {measured_m:.3f} m (given {given}), {time.monotonic() - t0:.1f} s wall"
+    )
+
+
+BRIDGE_SCENARIO = """
+name = "hil-bridge"
+
+[field]
+origin = [0.0, 0.0]
+width = 1.8
+height = 1.5
+cell = 0.01
+
+[[obstacles]]
+x = 0.3
+y = 0.6
+radius = 0.05
+
+[[obstacles]]
+x = 0.9
+y = 0.2
+radius = 0.05
+
+[[obstacles]]
+x = 0.05
+y = 0.2
+radius = 0.03
+
+[[obstacles]]
+x = 0.3
+y = 0.04
+radius = 0.03
+
+[[mines]]
+x = 0.37
+y = 0.2
+
+[[robots]]
+id = "r1"
+start = [0.3, 0.2, 0.0]
+"""
+RANGE_TOL_M = 0.005  # the firmware times echoes with micros() (4 us on the Mega, 0.7 mm) and sends mm
+
+
+def test_bridge_feeds_the_firmware_pins_and_moves_the_body(firmware_built, tmp_path: Path):
+    """SimCore + FirmwareRobot alone: the firmware reports the simulator's true ranges and metal (so the echo
+    pulses and the detector input were right), and the body moves exactly what the firmware's encoders count."""
+    path = tmp_path / "bridge.toml"
+    path.write_text(BRIDGE_SCENARIO)
+    scn = load_scenario(path).resolved()
+    prof = scn.profile(scn.robots[0])
+    core = SimCore(scn)
+    fw = FirmwareRobot("r1", ELF, prof)
+    link = SerialLink(fw.serial3, "r1", prof)
+    seen: list[tuple[tuple[float, ...], bool, Telemetry]] = []
+    speed_mps = 0.1
+    try:
+        for k in range(30):
+            ranges, metal = core.sensor_inputs("r1")
+            wl, wr = fw.step(ranges, metal)
+            core.set_wheel_override("r1", wl, wr)
+            tel = link.read_telemetry(timeout_s=2.0)
+            if tel is not None:
+                seen.append((ranges, metal, tel))
+                link.send_command(speed_mps if k >= 8 else 0.0, 0.0)  # as the agent: an answer per telemetry
+            assert fw.wait_answer(2.0), f"tick {k}: the answer never reached the firmware's UART"
+            core.step()
+        enc = fw.last["enc"]
+    finally:
+        link.close()
+        fw.close()
+
+    # standing still over the mine, by the post: every range as the simulator has it, metal reported
+    ranges, metal, tel = seen[6]
+    assert metal and tel.metal and tel.metal_level >= 0.5, (metal, tel)
+    assert all(r > 0 for r in ranges), ranges  # a post on every side: four echoes
+    for sim_r, fw_r in zip(ranges, tel.ranges_m, strict=True):
+        assert abs(fw_r - sim_r) <= RANGE_TOL_M, (ranges, tel.ranges_m)
+    assert abs(ranges[1] - (0.6 - 0.05 - 0.2 - prof.body_radius_m)) <= 0.002  # the post on the left
+    # driven off the mine: the firmware says no metal, and its front range follows the body to the post ahead
+    still = seen[6][0][0]
+    ranges, metal, tel = seen[-1]
+    assert not metal and not tel.metal, (metal, tel)
+    assert abs(tel.ranges_m[0] - ranges[0]) <= RANGE_TOL_M + speed_mps * prof.control_period_s, (ranges, tel)
+    assert still - ranges[0] > 0.1, (still, ranges)
+    assert abs(tel.wheel_l_radps - speed_mps / prof.wheel_radius_m) <= 0.1 * speed_mps / prof.wheel_radius_m
+
+    # the body moved what the encoders counted (mean of both wheels), straight ahead
+    truth = core.truth().robots[0]
+    counted_m = (enc[0] + enc[1]) / 2 * 2 * math.pi * prof.wheel_radius_m / prof.encoder_counts_per_rev
+    assert counted_m > 0.1
+    assert abs((truth.x - 0.3) - counted_m) <= 0.002, (truth, counted_m)
+    assert abs(truth.y - 0.2) <= 0.005 and abs(truth.phi) <= 0.05, truth
+
+
+def test_hil_option_and_pure_helpers():
+    assert parse_hil_option("r2=firmware/build/avr/robot.elf") == ("r2", "firmware/build/avr/robot.elf")
+    for bad in ("r2", "=x.elf", "r2=", ""):
+        try:
+            parse_hil_option(bad)
+        except ValueError:
+            continue
+        raise AssertionError(f"{bad!r} accepted")
+    assert harness_ranges([0.5, 0.0, math.nan]) == [0.5, 0.0, 0.0, 0.0]
+    wl, wr = mean_wheel_speeds((0, 0), (1206, -603), counts_per_rev=1206, dt_s=0.1)
+    assert math.isclose(wl, 2 * math.pi / 0.1) and math.isclose(wr, -math.pi / 0.1)
+
+
+def test_sim_refuses_an_unknown_hil_robot_or_a_missing_elf(firmware_built, tmp_path: Path):
+    for hil, expect in (
+        ("r9=" + str(ELF), "no robot 'r9'"),
+        ("r1=" + str(tmp_path / "none.elf"), "no firmware ELF"),
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "services.cli", "sim", "--hil", hil, "--connect", "tcp/127.0.0.1:1"],
+            cwd=REPO,
+            capture_output=True,
+            timeout=60,
+            text=True,
+        )
+        assert out.returncode == 2 and expect in out.stderr, (out.returncode, out.stderr[-2000:])

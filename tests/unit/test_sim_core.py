@@ -336,7 +336,7 @@ def test_a_thin_post_through_the_robots_front_sensor(bearing_deg, seen):
 def test_bench_reports_in_the_spec_format():
     from bench.sim import run as bench_run
 
-    out = bench_run(ticks=2)
+    out = bench_run(ticks=2, lockstep=False)  # the lockstep mission takes minutes: the bench runs it
     assert out["bench"] == "sim" and set(out["machine"]) >= {"python", "cpus"}
     names = [c["name"] for c in out["cases"]]
     assert names == ["core_1_robots", "core_10_robots", "core_50_robots"]
