@@ -61,13 +61,15 @@ def role_kind(role: str) -> str:
 
 # -- certificates ---------------------------------------------------------------------------------------------
 
+
 def _key() -> ec.EllipticCurvePrivateKey:
     return ec.generate_private_key(ec.SECP256R1())
 
 
 def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
+    return key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
 
 
 def _san(hosts: Iterable[str]) -> x509.SubjectAlternativeName:
@@ -80,26 +82,50 @@ def _san(hosts: Iterable[str]) -> x509.SubjectAlternativeName:
     return x509.SubjectAlternativeName(names)
 
 
-def make_ca(name: str, *, now: dt.datetime, valid_days: int) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
+def make_ca(
+    name: str, *, now: dt.datetime, valid_days: int
+) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
     """A self-signed CA that may sign leaf certificates only (path length 0)."""
     key = _key()
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
     cert = (
-        x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(subject)
+        .public_key(key.public_key())
         .serial_number(x509.random_serial_number())
-        .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=valid_days))
+        .not_valid_before(now - dt.timedelta(minutes=5))
+        .not_valid_after(now + dt.timedelta(days=valid_days))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
-                                     content_commitment=False, key_encipherment=False, data_encipherment=False,
-                                     key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                key_cert_sign=True,
+                crl_sign=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
         .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
         .sign(key, hashes.SHA256())
     )
     return key, cert
 
 
-def issue(role: str, hosts: Sequence[str], ca_key: ec.EllipticCurvePrivateKey, ca_cert: x509.Certificate, *,
-          now: dt.datetime, valid_days: int) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
+def issue(
+    role: str,
+    hosts: Sequence[str],
+    ca_key: ec.EllipticCurvePrivateKey,
+    ca_cert: x509.Certificate,
+    *,
+    now: dt.datetime,
+    valid_days: int,
+) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
     """A leaf certificate whose common name is the role (the ACL matches it) and SANs are `hosts`.
 
     Every leaf may serve and be a client (both EKUs): a router accepts links and opens links to other routers.
@@ -108,16 +134,34 @@ def issue(role: str, hosts: Sequence[str], ca_key: ec.EllipticCurvePrivateKey, c
     cert = (
         x509.CertificateBuilder()
         .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, role)]))
-        .issuer_name(ca_cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
-        .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=valid_days))
+        .issuer_name(ca_cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(minutes=5))
+        .not_valid_after(now + dt.timedelta(days=valid_days))
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(x509.KeyUsage(digital_signature=True, key_encipherment=False, key_cert_sign=False,
-                                     crl_sign=False, content_commitment=False, data_encipherment=False,
-                                     key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
-        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                       critical=False)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                key_encipherment=False,
+                key_cert_sign=False,
+                crl_sign=False,
+                content_commitment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(
+            x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+            critical=False,
+        )
         .add_extension(_san(hosts or (role,)), critical=False)
-        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False
+        )
         .sign(ca_key, hashes.SHA256())
     )
     return key, cert
@@ -132,92 +176,172 @@ ROBOT_READS = ("telemetry", "task", "ack")
 
 
 def _rule(rule_id: str, messages: Sequence[str], flows: Sequence[str], keys: Sequence[str]) -> dict:
-    return {"id": rule_id, "permission": "allow", "flows": list(flows), "messages": list(messages),
-            "key_exprs": list(keys)}
+    return {
+        "id": rule_id,
+        "permission": "allow",
+        "flows": list(flows),
+        "messages": list(messages),
+        "key_exprs": list(keys),
+    }
 
 
-def _role_rules(prefix: str, *, writes: Sequence[str] = (), reads: Sequence[str] = (), asks: Sequence[str] = (),
-                serves: Sequence[str] = (), tokens: Sequence[str] = (), watches: Sequence[str] = ()) -> list[dict]:
+def _role_rules(
+    prefix: str,
+    *,
+    writes: Sequence[str] = (),
+    reads: Sequence[str] = (),
+    asks: Sequence[str] = (),
+    serves: Sequence[str] = (),
+    tokens: Sequence[str] = (),
+    watches: Sequence[str] = (),
+) -> list[dict]:
     """The allow rules of one role. Ingress is what the router accepts from the role's session, egress what it
     forwards to it; each capability needs both halves (a subscriber is declared in, its samples go out)."""
     rules = []
-    if writes:  # publish; the router may tell it who subscribes (matching, write-side filtering)
-        rules += [_rule(f"{prefix}-write", ["put", "delete"], ["ingress"], writes),
-                  _rule(f"{prefix}-write-matching", ["declare_subscriber"], ["egress"], writes)]
+    if writes:  # publish; the router tells it who subscribes, or a zenoh 1.x client publishes nothing
+        # (write-side filtering): the subscribers' key expressions are wildcards such as FLEET/robot/*/status,
+        # not included in the writer's own keys, so the writer learns of every subscription in the fleet
+        # (key expressions only, no data)
+        rules += [
+            _rule(f"{prefix}-write", ["put", "delete"], ["ingress"], writes),
+            _rule(f"{prefix}-write-matching", ["declare_subscriber"], ["egress"], ["*/**"]),
+        ]
     if reads:  # subscribe and receive
-        rules += [_rule(f"{prefix}-read", ["declare_subscriber"], ["ingress"], reads),
-                  _rule(f"{prefix}-read-data", ["put", "delete"], ["egress"], reads)]
+        rules += [
+            _rule(f"{prefix}-read", ["declare_subscriber"], ["ingress"], reads),
+            _rule(f"{prefix}-read-data", ["put", "delete"], ["egress"], reads),
+        ]
     if asks:  # query a queryable and receive its replies
-        rules += [_rule(f"{prefix}-ask", ["query"], ["ingress"], asks),
-                  _rule(f"{prefix}-ask-replies", ["reply", "declare_queryable"], ["egress"], asks)]
+        rules += [
+            _rule(f"{prefix}-ask", ["query"], ["ingress"], asks),
+            _rule(f"{prefix}-ask-replies", ["reply", "declare_queryable"], ["egress"], asks),
+        ]
     if serves:  # declare a queryable, receive queries, reply
-        rules += [_rule(f"{prefix}-serve", ["declare_queryable", "reply"], ["ingress"], serves),
-                  _rule(f"{prefix}-serve-queries", ["query"], ["egress"], serves)]
+        rules += [
+            _rule(f"{prefix}-serve", ["declare_queryable", "reply"], ["ingress"], serves),
+            _rule(f"{prefix}-serve-queries", ["query"], ["egress"], serves),
+        ]
     if tokens:  # its own presence
         rules += [_rule(f"{prefix}-token", ["liveliness_token"], ["ingress"], tokens)]
     if watches:  # others' presence
-        rules += [_rule(f"{prefix}-watch", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
-                        watches),
-                  _rule(f"{prefix}-watch-tokens", ["liveliness_token"], ["egress"], watches)]
+        rules += [
+            _rule(
+                f"{prefix}-watch", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"], watches
+            ),
+            _rule(f"{prefix}-watch-tokens", ["liveliness_token"], ["egress"], watches),
+        ]
     return rules
 
 
 def access_control(robots: Sequence[str]) -> dict:
     """The field ACL: default deny, each role only its keys (shared/keys.py), routers forward everything."""
-    all_msgs = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
-                "liveliness_query", "declare_liveliness_subscriber"]
+    all_msgs = [
+        "put",
+        "delete",
+        "declare_subscriber",
+        "query",
+        "reply",
+        "declare_queryable",
+        "liveliness_token",
+        "liveliness_query",
+        "declare_liveliness_subscriber",
+    ]
     rules: list[dict] = [_rule("router-mesh", all_msgs, ["ingress", "egress"], ["**"])]
     rules += _role_rules(
         "coordinator",
         writes=["*/robot/*/task", "*/robot/*/ack", "*/map/update", "*/mission/state", "*/event"],
         reads=[f"*/robot/*/{t}" for t in ("pose", "trace", "status", "path", "detection")],
         serves=["*/map/snapshot", "*/mission/state"],
-        tokens=["*/alive/coordinator"], watches=["*/alive/**"],
+        tokens=["*/alive/coordinator"],
+        watches=["*/alive/**"],
     )
     rules += _role_rules(
-        "viewer", reads=["*/**"], asks=["*/**"], tokens=["*/alive/viewer"], watches=["*/alive/**"],
+        "viewer",
+        reads=["*/**"],
+        asks=["*/**"],
+        tokens=["*/alive/viewer"],
+        watches=["*/alive/**"],
     )
     rules += _role_rules(
         "sim",
-        writes=["*/robot/*/telemetry", "*/sim/truth"], reads=["*/robot/*/cmd", "*/mission/state"],
-        serves=["*/sim/world"], tokens=["*/alive/sim"], watches=["*/alive/**"],
+        writes=["*/robot/*/telemetry", "*/sim/truth", "*/event"],
+        reads=["*/robot/*/cmd", "*/mission/state"],
+        serves=["*/sim/world", "*/sim/hil/*"],
+        tokens=["*/alive/sim"],
+        watches=["*/alive/**"],
     )
-    # what every robot may do, whichever it is: read the fleet's map and mission, watch the services
+    # what every robot may do, whichever it is: read the fleet's map, mission and the others' poses (to keep
+    # clear of them), log events, watch the services
     rules += _role_rules(
-        "robots", reads=["*/map/update", "*/mission/state"], asks=["*/map/snapshot", "*/mission/state"],
+        "robots",
+        writes=["*/event"],
+        reads=["*/map/update", "*/mission/state", "*/robot/*/pose"],
+        asks=["*/map/snapshot", "*/mission/state"],
         watches=["*/alive/coordinator", "*/alive/sim"],
     )
-    subjects: list[dict] = [{"id": ROUTER_ROLE, "cert_common_names": [ROUTER_ROLE], "usernames": [ROUTER_ROLE]}]
+    # A router that dialled another one knows it by its TLS certificate only (usrpwd authenticates the dialling
+    # side to the listening one, not back), so the router subject is the certificate's common name alone; every
+    # session a router accepts has passed usrpwd anyway.
+    subjects: list[dict] = [{"id": ROUTER_ROLE, "cert_common_names": [ROUTER_ROLE]}]
     subjects += [{"id": r, "cert_common_names": [r], "usernames": [r]} for r in SERVICE_ROLES]
     policies: list[dict] = [{"id": ROUTER_ROLE, "rules": ["router-mesh"], "subjects": [ROUTER_ROLE]}]
     for r in SERVICE_ROLES:
-        policies.append({"id": r, "rules": [x["id"] for x in rules if x["id"].startswith(f"{r}-")],
-                         "subjects": [r]})
+        policies.append(
+            {"id": r, "rules": [x["id"] for x in rules if x["id"].startswith(f"{r}-")], "subjects": [r]}
+        )
     common = [x["id"] for x in rules if x["id"].startswith("robots-")]
     for rid in robots:
         role = robot_role(rid)
         own = _role_rules(
-            role, writes=[f"*/robot/{rid}/{t}" for t in ROBOT_WRITES],
-            reads=[f"*/robot/{rid}/{t}" for t in ROBOT_READS], tokens=[f"*/alive/robot/{rid}"],
+            role,
+            writes=[f"*/robot/{rid}/{t}" for t in ROBOT_WRITES],
+            reads=[f"*/robot/{rid}/{t}" for t in ROBOT_READS],
+            tokens=[f"*/alive/robot/{rid}"],
         )
         rules += own
         subjects.append({"id": role, "cert_common_names": [role], "usernames": [role]})
         policies.append({"id": role, "rules": [*common, *(x["id"] for x in own)], "subjects": [role]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
 
 
 # -- config text ----------------------------------------------------------------------------------------------
+
 
 def _j(value) -> str:
     return json.dumps(value)
 
 
-def router_config_text(robots: Sequence[str] = DEFAULT_ROBOTS, *, cert_dir: str = DEFAULT_DIR,
-                       password: str = PLACEHOLDER_PASSWORD, timing: LinkTiming = LinkTiming()) -> str:
+def _acl_text(acl: dict) -> str:
+    """The ACL as JSON5 text, one rule, subject or policy a line."""
+    lines = [
+        "{",
+        f"    enabled: {_j(acl['enabled'])},",
+        f"    default_permission: {_j(acl['default_permission'])},",
+    ]
+    for part in ("rules", "subjects", "policies"):
+        lines.append(f"    {part}: [")
+        lines += [f"      {_j(item)}," for item in acl[part]]
+        lines.append("    ],")
+    lines.append("  }")
+    return "\n".join(lines)
+
+
+def router_config_text(
+    robots: Sequence[str] = DEFAULT_ROBOTS,
+    *,
+    cert_dir: str = DEFAULT_DIR,
+    password: str = PLACEHOLDER_PASSWORD,
+    timing: LinkTiming = LinkTiming(),
+) -> str:
     """The field router's JSON5, every choice commented."""
     d = cert_dir.rstrip("/")
-    acl = json.dumps(access_control(robots), indent=2).replace("\n", "\n  ")
+    acl = _acl_text(access_control(robots))
     return f"""// Field router of the Demining Swarm: one per host (base station, each robot host, the simulator host).
 // Generated by `swarm certs` (services/certs.py) for robots {", ".join(robots)}; regenerate it when the fleet changes
 // (the access-control list names every robot). Start with:
@@ -283,7 +407,8 @@ def router_config_text(robots: Sequence[str] = DEFAULT_ROBOTS, *, cert_dir: str 
   }},
   // no admin space: nothing about the router to read or write remotely
   adminspace: {{ enabled: false }},
-  // Access control: deny by default. A subject is a role: certificate common name AND username must both match.
+  // Access control: deny by default. A subject is a role: certificate common name AND username must both match
+  // (a router: its certificate alone, see below).
   // Ingress is what the router accepts from a session, egress what it forwards to it. Each robot may publish only
   // under its own FLEET/robot/ID/ keys and announce only its own FLEET/alive/robot/ID; the coordinator publishes
   // tasks, acks, the map, the mission state and events; the simulator telemetry and ground truth; the viewer
@@ -293,12 +418,21 @@ def router_config_text(robots: Sequence[str] = DEFAULT_ROBOTS, *, cert_dir: str 
 """
 
 
-_CLIENT_CONNECT = {"robot": "tls/localhost:7447", "coordinator": "tls/localhost:7447",
-                   "viewer": "tls/localhost:7447", "sim": "tls/localhost:7447"}
+_CLIENT_CONNECT = {
+    "robot": "tls/localhost:7447",
+    "coordinator": "tls/localhost:7447",
+    "viewer": "tls/localhost:7447",
+    "sim": "tls/localhost:7447",
+}
 
 
-def client_config_text(role: str, *, cert_dir: str = DEFAULT_DIR, password: str = PLACEHOLDER_PASSWORD,
-                       timing: LinkTiming = LinkTiming()) -> str:
+def client_config_text(
+    role: str,
+    *,
+    cert_dir: str = DEFAULT_DIR,
+    password: str = PLACEHOLDER_PASSWORD,
+    timing: LinkTiming = LinkTiming(),
+) -> str:
     """The field client JSON5 of one role (its certificate, its credentials, the field lease)."""
     kind = role_kind(role)
     if kind == "router":
@@ -343,6 +477,7 @@ def client_config_text(role: str, *, cert_dir: str = DEFAULT_DIR, password: str 
 
 # -- the command ----------------------------------------------------------------------------------------------
 
+
 def _read_dictionary(path: Path) -> dict[str, str]:
     out: dict[str, str] = {}
     if path.exists():
@@ -361,9 +496,17 @@ def _write(path: Path, data: bytes | str, *, secret: bool) -> None:
     os.chmod(path, 0o600 if secret else 0o644)
 
 
-def run(out_dir: str | os.PathLike, roles: Iterable[str] | None = None, *, robots: Iterable[str] = DEFAULT_ROBOTS,
-        hosts: Iterable[str] = (), valid_days: int = 365, overwrite: bool = False,
-        timing: LinkTiming = LinkTiming(), now: dt.datetime | None = None) -> dict:
+def run(
+    out_dir: str | os.PathLike,
+    roles: Iterable[str] | None = None,
+    *,
+    robots: Iterable[str] = DEFAULT_ROBOTS,
+    hosts: Iterable[str] = (),
+    valid_days: int = 365,
+    overwrite: bool = False,
+    timing: LinkTiming = LinkTiming(),
+    now: dt.datetime | None = None,
+) -> dict:
     """Write a development CA, a certificate and key per role, usrpwd.txt and the field configs into `out_dir`.
 
     roles: the roles to issue (default: router, coordinator, viewer, sim and robot-ID for each of `robots`);
@@ -407,15 +550,25 @@ def run(out_dir: str | os.PathLike, roles: Iterable[str] | None = None, *, robot
         entry = {"cert": str(cert_path), "key": str(key_path), "user": role}
         if role != ROUTER_ROLE:
             cfg = out / f"{role}.json5"
-            _write(cfg, client_config_text(role, cert_dir=str(out), password=passwords[role], timing=timing),
-                   secret=True)
+            _write(
+                cfg,
+                client_config_text(role, cert_dir=str(out), password=passwords[role], timing=timing),
+                secret=True,
+            )
             entry["config"] = str(cfg)
         summary["roles"][role] = entry
     _write(dict_path, "".join(f"{u}:{p}\n" for u, p in sorted(passwords.items())), secret=True)
     router_cfg = out / "router.json5"
-    _write(router_cfg, router_config_text(robots, cert_dir=str(out),
-                                          password=passwords.get(ROUTER_ROLE, PLACEHOLDER_PASSWORD),
-                                          timing=timing), secret=True)
+    _write(
+        router_cfg,
+        router_config_text(
+            robots,
+            cert_dir=str(out),
+            password=passwords.get(ROUTER_ROLE, PLACEHOLDER_PASSWORD),
+            timing=timing,
+        ),
+        secret=True,
+    )
     summary["router_config"] = str(router_cfg)
     summary["usrpwd"] = str(dict_path)
     return summary

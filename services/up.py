@@ -112,6 +112,7 @@ class Scorer:
         self.state: MissionState | None = None
         self.truth: SimTruth | None = None
         self.map: MapUpdate | None = None
+        self.first_tick_wall: float | None = None
         bus.subscribe(bus.keys.mission_state, MissionState, self._on_state)
         bus.subscribe(bus.keys.sim_truth, SimTruth, self._on_truth)
         bus.subscribe(bus.keys.map_update, MapUpdate, self._on_map)
@@ -123,6 +124,8 @@ class Scorer:
 
     def _on_truth(self, msg: SimTruth, key: str) -> None:
         with self.cond:
+            if self.first_tick_wall is None:
+                self.first_tick_wall = time.monotonic()
             if self.truth is None or msg.tick >= self.truth.tick:
                 self.truth = msg
             self.cond.notify_all()
@@ -198,6 +201,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
         common_scn += ["--robots", str(opts.robots)]
     completed = False
     failed = False  # a vital service died, or the run was interrupted
+    first_tick = None
     state = truth = mmap = None
     try:
         if options.connect:
@@ -256,6 +260,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
             with scorer.cond:
                 scorer.cond.wait_for(lambda: scorer.map is not None or scorer.state is not None, timeout=1.0)
                 state, truth, mmap = scorer.state or state, scorer.truth or truth, scorer.map or mmap
+                first_tick = scorer.first_tick_wall
     finally:
         for c in reversed(children):
             c.stop()
@@ -264,6 +269,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
     failed = failed or (stop.is_set() and not completed)
     summary = score(scenario, state, truth, mmap, wall_time_s=time.monotonic() - t0, completed=completed)
     summary["ran_to_end"] = not failed
+    summary["mission_wall_s"] = round(time.monotonic() - first_tick, 3) if first_tick is not None else None
     summary["run_dir"] = str(run_dir)
     if math.isnan(summary["wall_time_s"]):
         summary["wall_time_s"] = 0.0

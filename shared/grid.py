@@ -32,6 +32,7 @@ class OccupancyGrid:
     blocked: np.ndarray = field(default=None)  # type: ignore[assignment]  # computed when not given
     shapes: tuple[Shape, ...] = ()  # the obstacles rasterised into `occupied`, for drawing
     version: int = 0  # bumped by every change, so planners may cache maps derived from `blocked`
+    border_m: float | None = None  # how near the field border a centre may come (default: inflation_m)
 
     def __post_init__(self) -> None:
         if self.cell_m <= 0 or self.inflation_m < 0:
@@ -54,13 +55,15 @@ class OccupancyGrid:
         cell_m: float,
         shapes: Iterable[Shape],
         inflation_m: float,
+        border_m: float | None = None,
     ) -> OccupancyGrid:
         """A grid over `bounds` (xmin, ymin, xmax, ymax, metres) with `shapes` rasterised and inflated."""
         x0, y0, x1, y1 = bounds
         rows, cols = _cells(y1 - y0, cell_m), _cells(x1 - x0, cell_m)
         shapes = tuple(shapes)
         occ = np.zeros((rows, cols), dtype=bool)
-        grid = cls((x0, y0), cell_m, occ, inflation_m, blocked=np.zeros_like(occ), shapes=shapes)
+        grid = cls((x0, y0), cell_m, occ, inflation_m, blocked=np.zeros_like(occ), shapes=shapes,
+                   border_m=border_m)
         for s in shapes:
             grid._rasterise(s)
         grid.blocked = grid._inflate(grid.occupied) | grid._border_mask()
@@ -174,6 +177,7 @@ class OccupancyGrid:
             blocked=self.blocked.copy(),
             shapes=self.shapes,
             version=self.version,
+            border_m=self.border_m,
         )
 
     # ---------------------------------------------------------------------------------------------- checks
@@ -255,7 +259,7 @@ class OccupancyGrid:
 
     def _border_mask(self) -> np.ndarray:
         """Cells whose centre is within inflation_m of the field border."""
-        r = self.inflation_m
+        r = self.inflation_m if self.border_m is None else self.border_m
         x, y = self.cell_to_world(np.arange(self.rows)[:, None], np.arange(self.cols)[None, :])
         bx0, by0, bx1, by1 = self.bounds
         near_x = (x - bx0 <= r) | (bx1 - x <= r)

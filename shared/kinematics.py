@@ -46,10 +46,12 @@ class RobotProfile:
     pid_ti_s: float = 0.09
     pid_td_s: float = 0.02
     wheel_slip: float = 0.0  # fraction of wheel speed lost to slip (random, per wheel)
-    odometry_drift_per_m: float = 0.005  # odometry position uncertainty (1 sigma) per metre travelled
+    odometry_drift_per_m: float = 0.002  # odometry position uncertainty (1 sigma) per metre travelled
     link_timeout_s: float = 0.5  # agent: no telemetry for this long = link lost, robot stopped
     # agent behaviour
-    plan_margin_m: float = 0.008  # planners inflate obstacles by body_radius_m + this (lanes keep 0.01)
+    plan_margin_m: float = 0.02  # planners inflate obstacles by body_radius_m + this (lanes keep 0.022)
+    border_margin_m: float = 0.01  # and the field border by body_radius_m + this
+    safety_margin_m: float = 0.012  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
     keepout_radius_m: float = 0.05  # a detected mine blocks a disc this big (plus the body inflation): odometry drifts
     obstacle_report_range_m: float = 0.3  # range readings nearer than this become obstacles in the agent's map
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big

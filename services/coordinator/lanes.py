@@ -63,12 +63,12 @@ class LaneParams:
     detector_radius_m: float
     detector_offset_m: float  # a
     body_radius_m: float
-    margin_m: float = 0.012  # extra clearance of the body beyond its radius
+    margin_m: float = 0.022  # extra clearance of the body beyond its radius
     step_m: float = 0.0025  # sampling step along a lane for the clearance checks (< margin_m)
 
     @classmethod
     def from_profile(
-        cls, profile: RobotProfile, lane_overlap_m: float, margin_m: float = 0.012
+        cls, profile: RobotProfile, lane_overlap_m: float, margin_m: float = 0.022
     ) -> LaneParams:
         spacing = profile.swath_m - lane_overlap_m
         if spacing <= 0:

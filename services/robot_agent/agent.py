@@ -45,6 +45,8 @@ class Leg:
     end_heading: float | None = None  # and to this one at its end (the heading of the lane it leads into)
     aligned: bool = False
     replans: int = 0
+    replan_xy: tuple[float, float] | None = None  # where the body was at the last replan
+    fast: bool | None = None  # the rest of the leg is over swept ground: full speed
 
 
 @dataclass
@@ -108,9 +110,17 @@ class AgentCore:
         self.odom = Odometry(x, y, phi, profile, distance_m=distance_m,
                              sigma_m=profile.odometry_drift_per_m * distance_m)
         self.home = tuple(float(v) for v in spec.start[:2])
-        self.grid = OccupancyGrid.from_scenario(scenario, robot=spec,
-                                                inflation_m=profile.body_radius_m + profile.plan_margin_m)
+        # obstacles are inflated by more than the border: the grid's cell-centre raster can under-draw a shape by
+        # most of a cell, while the border is exact
+        self.grid = OccupancyGrid.from_shapes(scenario.field.bounds, scenario.field.cell,
+                                              scenario.resolved().known_obstacles,
+                                              profile.body_radius_m + profile.plan_margin_m,
+                                              border_m=profile.body_radius_m + profile.border_margin_m)
         self.safe_speed = profile.safe_sweep_speed_mps()
+        # on curves a mine can enter the footprint from its side, where it leads the body by less: transits over
+        # ground not yet swept go at the speed that stops within that smaller lead
+        side_lead = math.hypot(profile.detector_offset_m, profile.detector_radius_m) - profile.body_radius_m
+        self.side_safe_speed = min(self.safe_speed, 0.8 * max(side_lead, 0.0) / profile.stopping_time_s)
         self.task: Task | None = None
         self.task_state = "none"
         self.state = "idle"
@@ -131,6 +141,9 @@ class AgentCore:
         self.others: dict[str, tuple[float, float, float, float]] = {
             r.id: (r.start[0], r.start[1], r.start[2], -1e9) for r in scenario.robots if r.id != spec.id
         }
+        # the ground this robot's own detector has swept (cells of the planning grid): transits entirely over it
+        # may go at full speed (SPEC section 5)
+        self.swept = np.zeros(self.grid.occupied.shape, dtype=bool)
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.known_shapes = scenario.resolved().known_obstacles
         self.wait_ticks = 0
@@ -139,6 +152,7 @@ class AgentCore:
         self.checked_version = -1  # the grid version the current leg was last checked against
         self.safety_stops = 0
         self.safety_streak = 0
+        self.gave_up = False
         self.make_room = False
         self._edt = None
         self._edt_version = -1
@@ -167,7 +181,8 @@ class AgentCore:
         r = self.profile.keepout_radius_m
         kept = [s for s in self.grid.shapes
                 if not (isinstance(s, Circle) and abs(s.radius - r) < 1e-9 and math.hypot(s.x - x, s.y - y) <= 0.03)]
-        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m)
+        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
+                                      border_m=self.grid.border_m)
         g.version = self.grid.version + 1
         self.grid = g
 
@@ -183,6 +198,7 @@ class AgentCore:
         self.task = task
         self.task_state = "accepted"
         self.lanes_done = self.lanes_skipped = 0
+        self.gave_up = False
         self.legs.clear()
         self.backoff = None
         speed = task.speed_mps or self.safe_speed
@@ -199,7 +215,7 @@ class AgentCore:
         elif task.kind == "sweep":
             for i, (x0, y0, x1, y1) in enumerate(task.lanes):
                 n_ = math.hypot(x1 - x0, y1 - y0) or 1.0
-                self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, lane=i,
+                self.legs.append(Leg("transit", (x0, y0), speed_mps=self.side_safe_speed, lane=i,
                                      approach=((x1 - x0) / n_, (y1 - y0) / n_)))
                 n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.02) + 1)
                 pts = np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
@@ -267,11 +283,6 @@ class AgentCore:
         goal = leg.target
         if leg.approach is not None:
             goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
-        else:
-            # a goal for h: the centre aims one offset short of it, along the way it comes from
-            d = math.hypot(goal[0] - start[0], goal[1] - start[1])
-            if d > a:
-                goal = (goal[0] - a * (goal[0] - start[0]) / d, goal[1] - a * (goal[1] - start[1]) / d)
         goal = self._nearest_free(*goal, search_m=0.03) or goal
         res = planner.plan(self.grid, start, goal)
         if not res.found and name != "astar":
@@ -290,6 +301,11 @@ class AgentCore:
             if math.hypot(d[0], d[1]) > 1e-9:
                 leg.start_heading = math.atan2(d[1], d[0])  # the centre path's first direction
         path = _h_path(path, a, o.phi)
+        if leg.approach is None:
+            # a goal for h: h passes the goal one offset before the centre would; stop the path there
+            g = np.asarray(leg.target, dtype=float)
+            i = int(np.argmin(np.hypot(path[:, 0] - g[0], path[:, 1] - g[1])))
+            path = np.vstack([path[: i + 1], g.reshape(1, 2)])
         # with an approach the closing turn on the spot (to the lane's heading) brings h onto the lane's start
         return path
 
@@ -332,7 +348,8 @@ class AgentCore:
         if not (0 <= r < g.rows and 0 <= c < g.cols):
             return 0.0
         x0, y0, x1, y1 = self.scenario.field.bounds
-        border = min(x - x0, x1 - x, y - y0, y1 - y)  # the field's edge: not a wall, but not to be crossed
+        # the field's edge: not a wall, but not to be crossed; exact, so it gets the cell's worth of margin back
+        border = min(x - x0, x1 - x, y - y0, y1 - y) + self.profile.safety_margin_m - 0.005
         return float(min(self._edt[r, c], border))
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
@@ -343,10 +360,12 @@ class AgentCore:
         t_stop = self.profile.stopping_time_s + self.profile.control_period_s
         if abs(u) * t_stop < 1e-4:
             return u, w, False
-        need = self.profile.body_radius_m + 0.5 * self.grid.cell_m
+        # odometry drifts: the margin grows with how far the pose is trusted (capped: beyond that, stop anyway)
+        slack = min(2.0 * o.sigma_m, 0.006)  # below the planning inflation, or planned paths would stall
+        need = self.profile.body_radius_m + self.profile.safety_margin_m + slack
         here = self._contact_distance(o.x, o.y)
         robots = [(rx, ry) for rx, ry, _p, st in self.others.values() if self.stamp_s - st <= 2.0]
-        need_r = 2 * self.profile.body_radius_m + 0.01
+        need_r = 2 * self.profile.body_radius_m + 0.03 + slack
         here_r = min((math.hypot(rx - o.x, ry - o.y) for rx, ry in robots), default=math.inf)
         x, y, phi = o.x, o.y, o.phi
         steps = 4
@@ -403,6 +422,10 @@ class AgentCore:
 
     def _detour(self, leg: Leg, events: list[str]) -> bool:
         """The leg's path is cut: re-join it beyond the blocked part (lanes) or re-plan it (transits)."""
+        o = self.odom
+        if leg.replan_xy is not None and math.hypot(o.x - leg.replan_xy[0], o.y - leg.replan_xy[1]) > 0.05:
+            leg.replans = 0  # it got somewhere since the last replan: a new obstacle, not a dead end
+        leg.replan_xy = (o.x, o.y)
         leg.replans += 1
         if leg.replans > self.MAX_REPLANS:
             events.append(f"giving up leg to {leg.target} after {self.MAX_REPLANS} replans")
@@ -555,6 +578,7 @@ class AgentCore:
         self.battery_v = tel.battery_v
         self.link_ok = True
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
+        self._mark_swept()
         events: list[str] = []
         detections: list[NewDetection] = []
         new_path: np.ndarray | None = None
@@ -628,11 +652,18 @@ class AgentCore:
             self.backoff = None
             events.append("backed off; replanning around the mine")
             return 0.0, 0.0
-        return limit_wheels(-0.5 * self.safe_speed, 0.0, self.profile)
+        u, w = limit_wheels(-0.5 * self.safe_speed, 0.0, self.profile)
+        u, w, blocked = self._safety_filter(u, w)
+        if blocked:  # something behind (an earlier mine's keep-out, an obstacle): replan from here
+            self.backoff = None
+            events.append("cannot back off further; replanning around the mine")
+        return u, w
 
     def _drop_leg(self, events: list[str]) -> None:
         if self.legs:
             leg = self.legs.popleft()
+            if self.task is not None and self.task.kind in ("navigate", "explore", "home") and not self.legs:
+                self.gave_up = True  # the goal's own leg: the goal is not reached
             # a lane's own transit failing means the lane cannot be reached: drop it too
             if leg.kind == "transit" and self.legs and self.legs[0].lane == leg.lane and leg.lane >= 0:
                 self.legs.popleft()
@@ -645,7 +676,11 @@ class AgentCore:
             # a sweep whose lanes could none of them be reached failed: the coordinator gives them to another
             lanes = len(self.task.lanes) if self.task is not None and self.task.kind == "sweep" else 0
             self.task_state = "failed" if lanes and self.lanes_done == 0 and self.lanes_skipped >= lanes else "done"
-            if self.task is not None and self.task.kind in ("navigate", "explore", "home"):
+            if self.gave_up:
+                self.task_state = "failed"
+                self.state = "failed"
+                events.append(f"goal {self.task.goal if self.task else None} not reached: no way there")
+            elif self.task is not None and self.task.kind in ("navigate", "explore", "home"):
                 self.goals_reached += 1
                 events.append(f"goal {self.task.goal} reached")
             else:
@@ -690,8 +725,15 @@ class AgentCore:
                 continue
             tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
             leg.progress_m = self._catch_up(leg)
+            if leg.kind != "transit":
+                speed = leg.speed_mps
+            elif leg.fast is None or (self.tick % 10 == 0):
+                leg.fast = self._over_swept(leg)
+                speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
+            else:
+                speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
-                            max_speed_mps=leg.speed_mps, tolerance_m=tol)
+                            max_speed_mps=speed, tolerance_m=tol)
             leg.progress_m = out.progress_m
             if out.done or (out.at_end and out.error_m <= tol):
                 if leg.end_heading is not None:
@@ -703,6 +745,34 @@ class AgentCore:
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started
+
+    def _mark_swept(self) -> None:
+        """Mark the detector's footprint at h (shrunk by the odometry's uncertainty) as swept."""
+        g = self.grid
+        hx, hy = self.odom.h
+        r = self.profile.detector_radius_m - min(self.odom.sigma_m, self.profile.detector_radius_m)
+        if r <= 0:
+            return
+        r0, c0 = (int(v) for v in g.world_to_cell(hx, hy))
+        k = int(math.ceil(r / g.cell_m))
+        rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
+        cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))
+        if not len(rows) or not len(cols):
+            return
+        x, y = g.cell_to_world(rows[:, None], cols[None, :])
+        inside = (x - hx) ** 2 + (y - hy) ** 2 <= r * r
+        self.swept[np.ix_(rows, cols)] |= inside
+
+    def _over_swept(self, leg: Leg) -> bool:
+        """Does the rest of this leg's path (h and the body behind it) lie over ground already swept?"""
+        tr = leg.track
+        if tr is None:
+            return False
+        s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
+        pts = np.vstack([np.array([tr.locate(float(v))[:2] for v in s]).reshape(-1, 2), self._centres(tr, s)])
+        r, c = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
+        ok = self.grid.in_bounds_cell(r, c)
+        return bool(ok.all() and self.swept[r, c].all())
 
     def _catch_up(self, leg: Leg) -> float:
         """The desired point waits for h; when h has got ahead of it along the path (an overshoot), move it

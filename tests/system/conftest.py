@@ -31,8 +31,12 @@ class RouterProcess:
         self.log_path = log_path
         self.log = open(log_path, "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
-            [*prefix, sys.executable, "-m", "services.cli", "router", *args], stdout=subprocess.PIPE,
-            stderr=self.log, stdin=subprocess.DEVNULL, cwd=REPO, env={**os.environ, **(env or {})},
+            [*prefix, sys.executable, "-m", "services.cli", "router", *args],
+            stdout=subprocess.PIPE,
+            stderr=self.log,
+            stdin=subprocess.DEVNULL,
+            cwd=REPO,
+            env={**os.environ, **(env or {})},
         )
         self.info: dict = {}
 
@@ -88,8 +92,10 @@ def field_certs(tmp_path_factory) -> dict:
 def field_router(field_certs: dict, tmp_path_factory) -> Iterator[str]:
     """A real router process with the generated field config (TLS, mTLS, usrpwd, ACL, 2 s lease)."""
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    r = RouterProcess(["--zenoh-config", field_certs["router_config"], "--listen", endpoint],
-                      tmp_path_factory.mktemp("field-router") / "router.log")
+    r = RouterProcess(
+        ["--zenoh-config", field_certs["router_config"], "--listen", endpoint],
+        tmp_path_factory.mktemp("field-router") / "router.log",
+    )
     r.wait_ready()
     yield endpoint
     r.stop()
@@ -139,7 +145,7 @@ class Inbox:
         with self.cond:
             return self.cond.wait_for(lambda: pred(self.items), timeout=timeout_s)
 
-    def keys(self) -> list[str]:
+    def key_list(self) -> list[str]:
         with self.cond:
             return [k for k, _, _ in self.items]
 

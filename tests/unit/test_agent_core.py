@@ -1,0 +1,565 @@
+"""The robot agent's pure core (AgentCore) against the simulator's pure core (SimCore), in one process.
+
+Every run is stepped here in lockstep: the simulator's telemetry in, the agent's command out, each robot's
+odometry pose handed to the others. The oracles are the simulator's ground truth (poses, contacts, run-overs)
+and the scenario's true obstacles, never the agent's own opinion of itself. Fields are small and paths short so
+that 50 seeded runs per property stay cheap.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.robot_agent.agent import AgentCore
+from services.robot_agent.odometry import Odometry
+from services.sim.core import Contact, SimCore
+from shared.kinematics import RobotProfile
+from shared.messages import Task, Telemetry
+from shared.scenario import Scenario, parse_scenario
+
+SEEDS_MANY = range(50)
+# a run-over counts as one of a known mine when the agent's own map held a mine within this distance of it
+# (SPEC 8's matching radius of a found mine)
+KNOWN_MINE_MATCH_M = 0.05
+
+
+def scenario(text: str) -> Scenario:
+    return parse_scenario(tomllib.loads(text)).resolved()
+
+
+@dataclass
+class Run:
+    """What a driven run leaves behind for the assertions."""
+
+    sim: SimCore
+    agents: dict[str, AgentCore]
+    ticks: int = 0
+    detections: dict[str, list] = field(default_factory=dict)  # robot -> [(tick, NewDetection)]
+    events: dict[str, list[str]] = field(default_factory=dict)
+    known_run_overs: list[Contact] = field(default_factory=list)
+    unknown_run_overs: list[Contact] = field(default_factory=list)
+    truth: list = field(default_factory=list)  # per tick: {robot: (x, y, phi)}
+    commands: list = field(default_factory=list)  # per tick: {robot: (u, w)}
+
+    def collisions(self) -> list[Contact]:
+        return [c for c in self.sim.contacts() if c.kind != "mine"]
+
+    def true_pose(self, robot: str) -> tuple[float, float, float]:
+        t = next(r for r in self.sim.truth().robots if r.robot == robot)
+        return t.x, t.y, t.phi
+
+    def true_h(self, robot: str) -> tuple[float, float]:
+        x, y, phi = self.true_pose(robot)
+        a = self.agents[robot].profile.detector_offset_m
+        return x + a * math.cos(phi), y + a * math.sin(phi)
+
+
+def drive(
+    sc: Scenario,
+    tasks: list[Task],
+    *,
+    seed: int,
+    max_ticks: int,
+    until_idle: bool = True,
+    on_tick=None,
+    record: bool = False,
+) -> Run:
+    """Step SimCore and one AgentCore per robot until every agent stops moving (or max_ticks)."""
+    sim = SimCore(sc, seed=seed)
+    agents = {r.id: AgentCore(r, sc.profile(r), sc) for r in sc.robots}
+    for t in tasks:
+        agents[t.robot].on_task(t)
+    run = Run(sim, agents, 0, {r: [] for r in agents}, {r: [] for r in agents})
+    for tick in range(max_ticks):
+        if on_tick is not None:
+            on_tick(tick, run)
+        cmds = {}
+        for tel in sim.telemetries():
+            a = agents[tel.robot]
+            res = a.on_telemetry(tel)
+            sim.set_command(tel.robot, res.command.u_mps, res.command.w_radps)
+            cmds[tel.robot] = (res.command.u_mps, res.command.w_radps)
+            run.detections[tel.robot] += [(tel.tick, d) for d in res.detections]
+            run.events[tel.robot] += res.events
+            for other in agents.values():
+                other.on_other_pose(tel.robot, res.pose.x, res.pose.y, res.pose.phi, res.pose.stamp_s)
+        known = [m for a in agents.values() for m in a.mines]
+        n = len(sim.contacts())
+        sim.step()
+        for c in sim.contacts()[n:]:
+            if c.kind == "mine":
+                hit = any(math.hypot(c.x - x, c.y - y) <= KNOWN_MINE_MATCH_M for x, y in known)
+                (run.known_run_overs if hit else run.unknown_run_overs).append(c)
+        if record:
+            run.truth.append({r.robot: (r.x, r.y, r.phi) for r in sim.truth().robots})
+            run.commands.append(cmds)
+        run.ticks = tick + 1
+        if until_idle and all(a.state != "moving" for a in agents.values()):
+            break
+    return run
+
+
+def arrival_tolerance_m(run: Run, robot: str) -> float:
+    """How near the true point h must be to the goal: the mission's tolerance plus 3 sigma of the odometry
+    the agent itself reports (it cannot know better than its odometry)."""
+    a = run.agents[robot]
+    return a.scenario.mission.goal_tolerance_m + 3.0 * a.odom.sigma_m
+
+
+def assert_arrived(run: Run, robot: str, goal: tuple[float, float], where: str) -> None:
+    a = run.agents[robot]
+    hx, hy = run.true_h(robot)
+    err = math.hypot(hx - goal[0], hy - goal[1])
+    tol = arrival_tolerance_m(run, robot)
+    gave_up = [e for e in run.events[robot] if "giving up" in e or "no path" in e]
+    assert a.state == "done" and a.goals_reached == 1, (
+        f"{where}: {robot} did not finish: state {a.state}, task {a.task_state} after {run.ticks} ticks; "
+        f"events {run.events[robot][-5:]}"
+    )
+    assert err <= tol, (
+        f"{where}: {robot} says it reached {goal} but its true h is at ({hx:.3f}, {hy:.3f}), {err:.3f} m away "
+        f"(tolerance {tol:.3f} m); odometry h {tuple(round(v, 3) for v in a.odom.h)}; gave up: {gave_up}"
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# navigation with known obstacles, each planner
+
+NAVIGATE = """
+name = "navigate-small"
+[field]
+width = 1.0
+height = 0.6
+[[obstacles]]
+x = 0.5
+y = 0.3
+radius = 0.06
+known = true
+[[obstacles]]
+x = 0.72
+y = 0.16
+width = 0.06
+height = 0.12
+known = true
+[[robots]]
+id = "r1"
+start = [0.12, %f, 0.0]
+goal = [0.88, %f]
+[mission]
+kind = "navigate"
+planner = "%s"
+"""
+
+
+@pytest.mark.parametrize("planner", ["astar", "potential", "visibility"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_navigation_with_known_obstacles_reaches_the_goal_without_collision(planner, seed):
+    rng = np.random.default_rng(seed)
+    y0, y1 = 0.3 + rng.uniform(-0.03, 0.03), 0.3 + rng.uniform(-0.03, 0.03)
+    sc = scenario(NAVIGATE % (y0, y1, planner))
+    r = sc.robots[0]
+    task = Task(task_id="nav", robot=r.id, kind="navigate", goal=r.goal, planner=planner)
+    run = drive(sc, [task], seed=seed, max_ticks=600)
+    assert not run.collisions(), f"{planner} seed {seed}: collisions {run.collisions()}"
+    assert_arrived(run, r.id, r.goal, f"{planner} seed {seed}")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# exploration: unknown obstacles found, reported where they are, and listed in the agent's map
+
+EXPLORE = """
+name = "explore-small"
+[field]
+width = 1.0
+height = 0.6
+[[obstacles]]
+x = 0.4
+y = %f
+radius = 0.05
+[[obstacles]]
+x = 0.68
+y = %f
+width = 0.06
+height = 0.14
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+goal = [0.9, 0.3]
+[mission]
+kind = "explore"
+planner = "potential"
+"""
+
+
+def _met_obstacles(sc: Scenario, profile: RobotProfile, truth: list[dict]) -> set[int]:
+    """Obstacles that one of the robot's range sensors pointed straight at within the agent's report range,
+    from the true poses: those the agent must have mapped (off-axis ones a narrow cone may well miss)."""
+    met: set[int] = set()
+    for poses in truth:
+        x, y, phi = poses["r1"]
+        for mount in profile.range_mount_angles_rad:
+            ang = phi + mount
+            ox, oy = x + profile.body_radius_m * math.cos(ang), y + profile.body_radius_m * math.sin(ang)
+            for k, s in enumerate(sc.obstacles):
+                if (
+                    s.ray_distance(ox, oy, math.cos(ang), math.sin(ang), profile.range_max_m)
+                    <= 0.8 * profile.obstacle_report_range_m
+                ):
+                    met.add(k)
+    return met
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_exploration_finds_unknown_obstacles_and_reaches_its_goal(seed):
+    rng = np.random.default_rng(100 + seed)
+    sc = scenario(EXPLORE % (0.3 + rng.uniform(-0.03, 0.03), 0.3 + rng.uniform(-0.04, 0.04)))
+    assert not sc.known_obstacles
+    r = sc.robots[0]
+    p = sc.profile(r)
+    task = Task(task_id="exp", robot=r.id, kind="explore", goal=r.goal, planner="potential")
+    run = drive(sc, [task], seed=seed, max_ticks=900, record=True)
+    a = run.agents[r.id]
+    obstacles = [d for _, d in run.detections[r.id] if d.kind == "obstacle"]
+    assert obstacles, f"seed {seed}: no obstacle detected; events {run.events[r.id][-5:]}"
+    # where each reported obstacle is: on a true obstacle, within the sample disc, range noise and odometry
+    slack = p.obstacle_sample_radius_m + 3 * p.range_noise_m + 3 * a.odom.sigma_m + a.grid.cell_m
+    for d in obstacles:
+        gap = min(float(s.distance(d.x, d.y)) for s in sc.obstacles)
+        assert gap <= slack, f"seed {seed}: obstacle reported at ({d.x:.3f}, {d.y:.3f}), {gap:.3f} m from any"
+    met = _met_obstacles(sc, p, run.truth)
+    assert met, f"seed {seed}: the robot never faced an obstacle: the scene does not test exploration"
+    for k in met:
+        s = sc.obstacles[k]
+        near = [d for d in obstacles if float(s.distance(d.x, d.y)) <= slack]
+        assert near, f"seed {seed}: obstacle {k} ({s}) was faced within range but not reported"
+        # and the agent's own map holds it: occupied cells on the obstacle
+        rows, cols = np.nonzero(a.grid.occupied)
+        xs, ys = a.grid.cell_to_world(rows, cols)
+        assert np.any(np.asarray(s.distance(xs, ys)) <= slack), f"seed {seed}: obstacle {k} not in the map"
+    assert not run.collisions(), f"seed {seed}: collisions {run.collisions()}"
+    assert_arrived(run, r.id, r.goal, f"explore seed {seed}")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# mine fields: no run-over of a mine the agent had detected, across 50 seeded runs
+
+MINES_EXPLORE = """
+name = "minefield-explore"
+[field]
+width = 0.9
+height = 0.6
+[[mines]]
+x = 0.35
+y = %f
+[[mines]]
+x = 0.6
+y = %f
+[random]
+seed = %d
+mines = 3
+min_spacing = 0.12
+start_clearance = 0.2
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+goal = [0.8, 0.3]
+[mission]
+kind = "explore"
+planner = "potential"
+"""
+
+MINES_SWEEP = """
+name = "minefield-sweep"
+[field]
+width = 0.9
+height = 0.6
+[[mines]]
+x = 0.38
+y = %f
+[[mines]]
+x = 0.55
+y = %f
+[random]
+seed = %d
+mines = 3
+min_spacing = 0.12
+start_clearance = 0.2
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+# three lanes of point h, boustrophedon, swath apart, well inside the field for the body
+SWEEP_LANES = ((0.25, 0.25, 0.65, 0.25), (0.65, 0.295, 0.25, 0.295), (0.25, 0.34, 0.65, 0.34))
+
+
+def _minefield_runs(kind: str) -> tuple[list[tuple[int, Contact]], list[tuple[int, Contact]], int]:
+    known, unknown, metal = [], [], 0
+    for seed in SEEDS_MANY:
+        rng = np.random.default_rng(seed)
+        if kind == "explore":
+            sc = scenario(
+                MINES_EXPLORE % (0.3 + rng.uniform(-0.02, 0.02), 0.3 + rng.uniform(-0.02, 0.02), seed)
+            )
+            r = sc.robots[0]
+            task = Task(task_id="exp", robot=r.id, kind="explore", goal=r.goal, planner="potential")
+            max_ticks = 500
+        else:
+            sc = scenario(
+                MINES_SWEEP % (0.25 + rng.uniform(-0.015, 0.015), 0.295 + rng.uniform(-0.015, 0.015), seed)
+            )
+            task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=SWEEP_LANES)
+            max_ticks = 600
+        run = drive(sc, [task], seed=seed, max_ticks=max_ticks)
+        known += [(seed, c) for c in run.known_run_overs]
+        unknown += [(seed, c) for c in run.unknown_run_overs]
+        metal += sum(d.kind == "metal" for _, d in run.detections["r1"])
+    return known, unknown, metal
+
+
+@pytest.mark.parametrize("kind", ["explore", "sweep"])
+def test_minefield_no_run_over_of_a_detected_mine_in_50_runs(kind):
+    known, unknown, metal = _minefield_runs(kind)
+    # run-overs of undetected mines (detector misses, the body wider than the swath) are reported, not failed
+    print(
+        f"\n{kind}: {len(SEEDS_MANY)} runs, {metal} metal detections, {len(known)} run-overs of detected mines, "
+        f"{len(unknown)} run-overs of undetected mines"
+    )
+    assert metal > 0, "no metal was ever detected: the scene does not test the safety stop"
+    assert not known, (
+        f"{kind}: {len(known)} run-overs of mines the agent had already detected (seed, contact): {known[:10]}; "
+        f"({len(unknown)} run-overs of undetected mines besides)"
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# two robots meeting: no collision, both arrive
+
+TWO = """
+name = "two-robots"
+[field]
+width = 1.0
+height = 0.7
+[[robots]]
+id = "r1"
+start = [%f, %f, %f]
+goal = [%f, %f]
+[[robots]]
+id = "r2"
+start = [%f, %f, %f]
+goal = [%f, %f]
+[mission]
+kind = "navigate"
+"""
+
+
+def _two_robots(kind: str, seed: int) -> Scenario:
+    rng = np.random.default_rng(seed)
+
+    def j(s: float = 0.02) -> float:
+        return float(rng.uniform(-s, s))
+
+    if kind == "head-on":
+        a = (0.15 + j(), 0.35 + j(), j(0.1), 0.85 + j(), 0.35 + j())
+        b = (0.85 + j(), 0.35 + j(), math.pi + j(0.1), 0.15 + j(), 0.35 + j())
+    else:
+        up = math.atan2(0.4, 0.7)
+        a = (0.15 + j(), 0.15 + j(), up + j(0.1), 0.85 + j(), 0.55 + j())
+        b = (0.15 + j(), 0.55 + j(), -up + j(0.1), 0.85 + j(), 0.15 + j())
+    return scenario(TWO % (a + b))
+
+
+@pytest.mark.parametrize("kind", ["head-on", "crossing"])
+def test_two_robots_meeting_do_not_collide_and_both_arrive_in_50_runs(kind):
+    failures = []
+    for seed in SEEDS_MANY:
+        sc = _two_robots(kind, seed)
+        tasks = [Task(task_id=f"nav-{r.id}", robot=r.id, kind="navigate", goal=r.goal) for r in sc.robots]
+        run = drive(sc, tasks, seed=seed, max_ticks=300)
+        if run.collisions():
+            failures.append((seed, "collision", run.collisions()[:2]))
+            continue
+        for r in sc.robots:
+            try:
+                assert_arrived(run, r.id, r.goal, f"{kind} seed {seed}")
+            except AssertionError as e:
+                failures.append((seed, "not arrived", str(e)[:300]))
+    assert not failures, f"{kind}: {len(failures)} failures in {len(SEEDS_MANY)} runs: {failures[:6]}"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# odometry: its uncertainty grows with distance, and it is honest about it
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-43.0, 43.0), st.floats(-43.0, 43.0)), min_size=1, max_size=60))
+def test_odometry_sigma_grows_with_distance(wheels):
+    p = RobotProfile()
+    o = Odometry(0.0, 0.0, 0.0, p)
+    prev_sigma, prev_dist = 0.0, 0.0
+    for wl, wr in wheels:
+        o.update(wl, wr, p.control_period_s)
+        assert o.sigma_m >= prev_sigma and o.distance_m >= prev_dist
+        if o.distance_m > prev_dist + 1e-9:
+            assert o.sigma_m > prev_sigma
+        prev_sigma, prev_dist = o.sigma_m, o.distance_m
+    # the path length it counts is never shorter than the displacement
+    assert o.distance_m + 1e-9 >= math.hypot(o.x, o.y)
+    assert math.isclose(o.sigma_m, p.odometry_drift_per_m * o.distance_m, rel_tol=1e-9, abs_tol=1e-15)
+
+
+STRAIGHT = """
+name = "straight"
+[field]
+width = 1.2
+height = 0.5
+[[robots]]
+id = "r1"
+start = [0.1, 0.25, 0.0]
+goal = [1.05, 0.25]
+profile = "%s"
+[mission]
+kind = "navigate"
+"""
+
+
+def test_pose_sigma_grows_along_a_run_and_covers_the_true_error_on_a_slippery_floor():
+    sc = scenario(STRAIGHT % "thesis-robot-slippery")
+    assert sc.profile(sc.robots[0]).wheel_slip > 0
+    r = sc.robots[0]
+    sigmas, errors = [], []
+    for seed in range(4):
+        task = Task(task_id="nav", robot=r.id, kind="navigate", goal=r.goal)
+        run = drive(sc, [task], seed=seed, max_ticks=600, record=True)
+        a = run.agents[r.id]
+        x, y, _ = run.true_pose(r.id)
+        errors.append(math.hypot(a.odom.x - x, a.odom.y - y))
+        sigmas.append(a.odom.sigma_m)
+        assert a.odom.distance_m > 0.8, f"seed {seed}: the robot did not drive: {run.events[r.id]}"
+    # sigma grows with distance: ~ drift per metre times path length
+    assert all(s >= 0.5 * sc.profile(r).odometry_drift_per_m for s in sigmas)
+    # on a slippery floor the true error stays within 3 sigma in most runs
+    inside = sum(e <= 3 * s for e, s in zip(errors, sigmas, strict=True))
+    assert inside >= 3, f"odometry error {errors} vs sigma {sigmas}: the agent trusts its odometry too much"
+
+
+def test_pose_sigma_in_the_reported_poses_is_nondecreasing():
+    sc = scenario(NAVIGATE % (0.3, 0.3, "astar"))
+    r = sc.robots[0]
+    sim = SimCore(sc, seed=0)
+    a = AgentCore(r, sc.profile(r), sc)
+    a.on_task(Task(task_id="nav", robot=r.id, kind="navigate", goal=r.goal))
+    sig = []
+    for _ in range(200):
+        tel = sim.telemetries()[0]
+        res = a.on_telemetry(tel)
+        sig.append(res.pose.sigma_m)
+        sim.set_command(r.id, res.command.u_mps, res.command.w_radps)
+        sim.step()
+    assert all(b >= s for s, b in zip(sig, sig[1:], strict=False))
+    assert sig[0] == 0.0 and sig[-1] > sig[len(sig) // 4] > 0.0
+
+
+# ----------------------------------------------------------------------------------------------------------
+# tasks: pre-emption and stop
+
+
+def test_a_new_task_preempts_the_old_one_cleanly():
+    sc = scenario(NAVIGATE % (0.3, 0.3, "astar"))
+    r = sc.robots[0]
+    first = Task(task_id="t-first", robot=r.id, kind="navigate", goal=(0.88, 0.5))
+    second = Task(task_id="t-second", robot=r.id, kind="navigate", goal=(0.3, 0.5))
+
+    def swap(tick, run):
+        if tick == 25:
+            assert run.agents[r.id].state == "moving"
+            assert run.agents[r.id].on_task(second)
+            assert not run.agents[r.id].on_task(second), "a repeated task must not restart it"
+
+    run = drive(sc, [first], seed=0, max_ticks=700, on_tick=swap, record=True)
+    a = run.agents[r.id]
+    st_ = a.status()
+    assert st_.task_id == "t-second" and st_.task_state == "done" and a.goals_reached == 1
+    assert "pre-empted" in st_.detail
+    assert not a.legs
+    assert_arrived(run, r.id, (0.3, 0.5), "pre-empted navigate")
+    # after the switch the robot never went on toward the first goal: its true h came no nearer to it
+    ax, ay = 0.88, 0.5
+    prof = a.profile
+    d = [
+        math.hypot(
+            x + prof.detector_offset_m * math.cos(p) - ax, y + prof.detector_offset_m * math.sin(p) - ay
+        )
+        for x, y, p in (t[r.id] for t in run.truth)
+    ]
+    stop_m = prof.path_vmax_mps * prof.stopping_time_s
+    assert min(d[30:]) >= d[25] - stop_m, "the robot kept driving toward the pre-empted goal"
+
+
+def test_a_sweep_preempted_by_home_drops_its_lanes():
+    sc = scenario(NAVIGATE % (0.3, 0.3, "astar"))
+    r = sc.robots[0]
+    sweep = Task(
+        task_id="t-sweep", robot=r.id, kind="sweep", lanes=((0.2, 0.45, 0.8, 0.45), (0.8, 0.5, 0.2, 0.5))
+    )
+    home = Task(task_id="t-home", robot=r.id, kind="home")
+
+    def swap(tick, run):
+        if tick == 40:
+            run.agents[r.id].on_task(home)
+            assert all(leg.lane < 0 for leg in run.agents[r.id].legs), (
+                "lanes of the old task left in the queue"
+            )
+
+    run = drive(sc, [sweep], seed=0, max_ticks=700, on_tick=swap)
+    a = run.agents[r.id]
+    assert a.status().task_id == "t-home" and a.state == "done"
+    assert_arrived(run, r.id, r.start[:2], "home after sweep")
+
+
+def test_a_stop_task_stops_the_robot():
+    sc = scenario(NAVIGATE % (0.3, 0.3, "astar"))
+    r = sc.robots[0]
+    prof = sc.profile(r)
+    stop_tick = 35
+    seen = {}
+
+    def stop(tick, run):
+        if tick == stop_tick:
+            seen["at"] = run.true_pose(r.id)
+            run.agents[r.id].on_task(Task(task_id="t-stop", robot=r.id, kind="stop"))
+
+    nav = Task(task_id="t-nav", robot=r.id, kind="navigate", goal=r.goal)
+    run = drive(sc, [nav], seed=0, max_ticks=stop_tick + 30, until_idle=False, on_tick=stop, record=True)
+    a = run.agents[r.id]
+    assert a.status().state == "stopped" and a.status().task_id == "t-stop"
+    moving = [c[r.id] for c in run.commands[stop_tick:]]
+    assert all(u == 0.0 and w == 0.0 for u, w in moving), f"commands after stop: {moving[:5]}"
+    assert max(abs(u) for u, _ in (c[r.id] for c in run.commands[:stop_tick])) > 0.0
+    # the body coasts at most the stopping distance at the fastest speed, then stands still
+    x0, y0, _ = seen["at"]
+    x1, y1, _ = run.truth[-1][r.id]
+    assert math.hypot(x1 - x0, y1 - y0) <= prof.path_vmax_mps * prof.stopping_time_s
+    xa, ya, _ = run.truth[-10][r.id]
+    assert math.hypot(x1 - xa, y1 - ya) < 1e-3
+
+
+def test_link_lost_is_reported_and_cleared_by_the_next_tick():
+    sc = scenario(NAVIGATE % (0.3, 0.3, "astar"))
+    r = sc.robots[0]
+    a = AgentCore(r, sc.profile(r), sc)
+    a.on_task(Task(task_id="t", robot=r.id, kind="navigate", goal=r.goal))
+    a.on_telemetry(Telemetry(robot=r.id, tick=1, stamp_s=0.1, wheel_l_radps=0.0, wheel_r_radps=0.0))
+    assert a.on_link_lost() and not a.on_link_lost()
+    assert a.status().state == "link_lost" and not a.status().link_ok
+    res = a.on_telemetry(Telemetry(robot=r.id, tick=2, stamp_s=0.2, wheel_l_radps=0.0, wheel_r_radps=0.0))
+    assert res.status_changed and a.status().link_ok and a.status().state == "moving"
