@@ -611,13 +611,11 @@ class AgentCore:
                 if stopped:
                     self.safety_streak += 1
                     self.safety_stops += 1
-                    if self.safety_streak >= 10:
-                        # wedged: replan from here
-                        if self.legs:
-                            self.safety_streak = 0
-                            events.append("safety stop: the body would touch an obstacle; replanning")
-                            if not self._detour(self.legs[0], events):
-                                self._drop_leg(events)
+                    if self.safety_streak >= 10 and self.legs:  # wedged: replan from here
+                        self.safety_streak = 0
+                        events.append("safety stop: the body would touch an obstacle; replanning")
+                        if not self._detour(self.legs[0], events):
+                            self._drop_leg(events)
                 else:
                     self.safety_streak = 0
                 blocked_by_robot = self._yield_to_others() or (stopped and self._robot_close())
