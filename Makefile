@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test venv apt firmware lint bench clean
+.PHONY: run test test-faults venv apt firmware lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,9 @@ lint: $(STAMP)
 test: $(STAMP) apt firmware
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
+
+test-faults: $(STAMP) apt firmware
+	$(BIN)/python -m pytest -m faults tests/system/test_field_mission.py
 
 bench: $(STAMP)
 	$(BIN)/swarm bench

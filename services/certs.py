@@ -37,7 +37,7 @@ class LinkTiming:
 
     lease_ms: int = 2000
     keep_alive: int = 4
-    open_timeout_ms: int = 3000
+    open_timeout_ms: int = 10000
     connect_retry_ms: int = 500
 
 
@@ -391,7 +391,8 @@ def router_config_text(
       }},
     }},
     unicast: {{
-      // a link that has not finished its TLS + auth handshake in 3 s is dropped (slow radio, half-open probe)
+      // a link that has not finished its TLS + auth handshake in 10 s is dropped (a half-open probe); shorter
+      // limits made loaded robot hosts (2 cores, a handshake starved of CPU) fail their redials after a heal
       open_timeout: {timing.open_timeout_ms},
       accept_timeout: {timing.open_timeout_ms},
     }},

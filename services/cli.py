@@ -303,6 +303,21 @@ def bench(name: Annotated[str | None, typer.Argument(help="bus | planners | sim 
             typer.echo(f"  target {t['name']}: {t['value']:.4g} {t['unit']} (target {t['target']}) {mark}")
 
 
+@app.command()
+def certs(out: Annotated[Path, typer.Option("--out", help="Directory for the CA, certificates and configs")],
+          robots: Annotated[str, typer.Option(help="Robot ids, comma-separated")] = "r1,r2,r3,r4",
+          host: Annotated[list[str] | None, typer.Option("--host", help="Router host name or IP (repeatable)")] = None,
+          days: Annotated[int, typer.Option(help="Validity of the certificates")] = 365,
+          overwrite: Annotated[bool, typer.Option(help="Replace an existing CA and passwords")] = False) -> None:
+    """A development CA, per-role certificates and passwords, and the field router and client configs."""
+    from services.certs import run as certs_run
+
+    _logging(quiet=True)
+    ids = [r.strip() for r in robots.split(",") if r.strip()]
+    summary = certs_run(out, robots=ids, hosts=tuple(host or ()), valid_days=days, overwrite=overwrite)
+    sys.stdout.write(json.dumps(summary, default=str) + "\n")
+
+
 def main() -> None:
     app()
 

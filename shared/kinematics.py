@@ -53,7 +53,8 @@ class RobotProfile:
     border_margin_m: float = 0.01  # and the field border by body_radius_m + this
     safety_margin_m: float = 0.012  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
     keepout_radius_m: float = 0.05  # a detected mine blocks a disc this big (plus the body inflation): odometry drifts
-    obstacle_report_range_m: float = 0.3  # range readings nearer than this become obstacles in the agent's map
+    obstacle_report_range_m: float = 0.2  # range readings nearer than this become obstacles in the agent's map
+    # (an echo may come from anywhere in the cone: the on-axis estimate is off by up to range * sin(cone / 2))
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
     align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn

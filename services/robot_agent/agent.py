@@ -431,7 +431,10 @@ class AgentCore:
             events.append(f"giving up leg to {leg.target} after {self.MAX_REPLANS} replans")
             return False
         if leg.kind == "transit":
-            return self._start_leg(leg, events)
+            ok = self._start_leg(leg, events)
+            if ok:
+                leg.replans = 0  # a new obstacle, planned round: only replans that fail count toward giving up
+            return ok
         assert leg.track is not None
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
@@ -543,6 +546,11 @@ class AgentCore:
                 return True
         return False
 
+    def _lower_id_close(self) -> bool:
+        o = self.odom
+        return any(rid < self.robot and math.hypot(x - o.x, y - o.y) < self.profile.robot_clearance_m
+                   for rid, (x, y, _p, st) in self.others.items() if self.stamp_s - st <= 2.0)
+
     def _robot_close(self) -> bool:
         o = self.odom
         return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
@@ -557,7 +565,7 @@ class AgentCore:
         o = self.odom
         for x, y, _phi, stamp in self.others.values():
             if self.stamp_s - stamp <= 2.0 and math.hypot(x - o.x, y - o.y) < 2 * self.profile.robot_clearance_m:
-                tmp.add_disc(x, y, self.profile.body_radius_m + 0.01)
+                tmp.add_disc(x, y, self.profile.body_radius_m + 0.04)  # clear of the safety filter's reach
         self.grid = tmp
         try:
             ok = self._start_leg(leg, events) if leg.kind == "transit" else self._detour(leg, events)
@@ -622,7 +630,9 @@ class AgentCore:
                 if blocked_by_robot:
                     u = w = 0.0
                     self.wait_ticks += 1
-                    if self.wait_ticks % 30 == 0 and self.legs:
+                    # the robot without the right of way gets out of the way soon; the one with it waits longer
+                    period = 10 if self._lower_id_close() else 150
+                    if self.wait_ticks % period == 0 and self.legs:
                         self._replan_around_others(events)
                 else:
                     self.wait_ticks = 0

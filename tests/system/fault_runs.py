@@ -1,6 +1,6 @@
 """N seeded fault runs across the netns hosts with the field config, and the figure for the README.
 
-    sudo .venv/bin/python -m tests.system.fault_runs --runs 20 --out docs/fault-runs
+    sudo .venv/bin/python -m tests.system.fault_runs --runs 20 --out deploy/fault-runs
 Run k uses simulator seed k and fault k % 4: a 10 s partition of a robot host mid-sweep, 50 ms delay with 30 %
 loss on both robot links, kill -9 of a router (rob1, rob2, sim, base in turn) or kill -9 and restart of the
 coordinator. Each run records whether the mission completed and how many detections were seen on the bus,
@@ -123,7 +123,7 @@ def figure(runs: list[dict], path: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=Path("docs/fault-runs"))
+    ap.add_argument("--out", type=Path, default=Path("deploy/fault-runs"))
     ap.add_argument("--mission-s", type=float, default=240.0, help="deadline of one mission (wall seconds)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)

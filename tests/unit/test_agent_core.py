@@ -381,19 +381,28 @@ def _two_robots(kind: str, seed: int) -> Scenario:
 @pytest.mark.parametrize("kind", ["head-on", "crossing"])
 def test_two_robots_meeting_do_not_collide_and_both_arrive_in_50_runs(kind):
     failures = []
+    refused: list[tuple[int, str]] = []
     for seed in SEEDS_MANY:
         sc = _two_robots(kind, seed)
         tasks = [Task(task_id=f"nav-{r.id}", robot=r.id, kind="navigate", goal=r.goal) for r in sc.robots]
-        run = drive(sc, tasks, seed=seed, max_ticks=300)
+        # 60 s: transits over unswept ground go at the side-lead safe speed (0.05 m/s), and meeting costs a wait
+        run = drive(sc, tasks, seed=seed, max_ticks=600)
         if run.collisions():
             failures.append((seed, "collision", run.collisions()[:2]))
             continue
         for r in sc.robots:
+            a = run.agents[r.id]
+            keep = a.grid.inflation_m + a.profile.keepout_radius_m
+            if a.state == "failed" and any(math.hypot(r.goal[0] - mx, r.goal[1] - my) < keep for mx, my in a.mines):
+                # a (false) metal detection next to the goal: refusing to drive into a suspected mine is right
+                refused.append((seed, r.id))
+                continue
             try:
                 assert_arrived(run, r.id, r.goal, f"{kind} seed {seed}")
             except AssertionError as e:
                 failures.append((seed, "not arrived", str(e)[:300]))
     assert not failures, f"{kind}: {len(failures)} failures in {len(SEEDS_MANY)} runs: {failures[:6]}"
+    assert len(refused) <= 3, f"{kind}: goals refused for a detection next to them too often: {refused}"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -492,7 +501,8 @@ def test_a_new_task_preempts_the_old_one_cleanly():
     assert "pre-empted" in st_.detail
     assert not a.legs
     assert_arrived(run, r.id, (0.3, 0.5), "pre-empted navigate")
-    # after the switch the robot never went on toward the first goal: its true h came no nearer to it
+    # after the switch the robot never went on toward the first goal: its true h came no nearer to it than the
+    # second goal is (heading for the second goal may well bring it nearer the first, when both lie ahead)
     ax, ay = 0.88, 0.5
     prof = a.profile
     d = [
@@ -502,7 +512,8 @@ def test_a_new_task_preempts_the_old_one_cleanly():
         for x, y, p in (t[r.id] for t in run.truth)
     ]
     stop_m = prof.path_vmax_mps * prof.stopping_time_s
-    assert min(d[30:]) >= d[25] - stop_m, "the robot kept driving toward the pre-empted goal"
+    floor = math.hypot(0.3 - ax, 0.5 - ay)
+    assert min(d[30:]) >= min(d[25], floor) - stop_m, "the robot kept driving toward the pre-empted goal"
 
 
 def test_a_sweep_preempted_by_home_drops_its_lanes():
