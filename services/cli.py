@@ -265,6 +265,8 @@ def status(json_out: JsonOpt = False, timeout: Annotated[float, typer.Option(hel
 
 @app.command()
 def export(geojson: Annotated[Path, typer.Option("--geojson", help="Write the map as GeoJSON")],
+           scenario: Annotated[Path | None, typer.Option("--scenario", "-s",
+                                                         help="Its [field] geo_origin gives lon/lat")] = None,
            timeout: Annotated[float, typer.Option(help="Seconds to wait")] = 3.0,
            connect: Connect = None, listen: Listen = None, mode: Mode = None, zenoh_config: ZConfig = None,
            cfg: Cfg = None, fleet: Fleet = "swarm") -> None:
@@ -273,7 +275,9 @@ def export(geojson: Annotated[Path, typer.Option("--geojson", help="Write the ma
 
     _logging(quiet=True)
     try:
-        run_export(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), geojson, timeout_s=timeout)
+        geo = _scenario(scenario).field.geo_origin if scenario else None
+        run_export(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), geojson, timeout_s=timeout,
+                   geo_origin=geo)
     except (TimeoutError, RuntimeError) as e:
         _fail(str(e), 1)
     typer.echo(f"wrote {geojson}", err=True)

@@ -64,6 +64,7 @@ class LaneParams:
     detector_offset_m: float  # a
     body_radius_m: float
     margin_m: float = 0.022  # extra clearance of the body beyond its radius
+    confirm_margin_m: float = 0.005  # a confirm look's half pass stops the body's front this short of the candidate
     step_m: float = 0.0025  # sampling step along a lane for the clearance checks (< margin_m)
 
     @classmethod
@@ -507,7 +508,7 @@ def confirm_lane(
     p = planner.params
     length = approach_m if approach_m is not None else 2.0 * p.detector_radius_m + p.spacing_m
     dx, dy = math.cos(heading_rad), math.sin(heading_rad)
-    overshoot = min(p.detector_radius_m, p.detector_offset_m - p.clearance_m - uncertainty_m)
+    overshoot = min(p.detector_radius_m, p.detector_offset_m - p.body_radius_m - p.confirm_margin_m - uncertainty_m)
     t = np.linspace(-length, overshoot, max(2, int(math.ceil(abs(length + overshoot) / p.step_m)) + 1))
     hx, hy = x + t * dx, y + t * dy
     if not planner.h_feasible(hx, hy, dx, dy).all():

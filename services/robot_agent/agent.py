@@ -153,6 +153,7 @@ class AgentCore:
         self.safety_stops = 0
         self.safety_streak = 0
         self.gave_up = False
+        self.confirm_target: tuple[float, float] | None = None
         self.make_room = False
         self._edt = None
         self._edt_version = -1
@@ -167,7 +168,11 @@ class AgentCore:
         self.others[robot] = (x, y, phi, stamp_s)
 
     def on_known_mine(self, x: float, y: float) -> None:
-        """A mine the fleet knows (from the coordinator's map): keep out of it."""
+        """A mine the fleet knows (from the coordinator's map): keep out of it. The candidate a confirm task
+        looks at is the exception while the look lasts: its half pass stops the body short of it by itself."""
+        t = self.confirm_target
+        if t is not None and self.state == "moving" and math.hypot(x - t[0], y - t[1]) < 0.03:
+            return
         if all(math.hypot(x - mx, y - my) > 0.02 for mx, my in self.mines):
             self.mines.append((x, y))
             self.grid.add_disc(x, y, self.profile.keepout_radius_m)
@@ -197,6 +202,10 @@ class AgentCore:
             self.detail = f"task {self.task.task_id} pre-empted by {task.task_id}"
         self.task = task
         self.task_state = "accepted"
+        self.confirm_target = None
+        if task.kind == "confirm" and task.goal is not None:
+            self.confirm_target = (float(task.goal[0]), float(task.goal[1]))
+            self.on_rejected_mine(*self.confirm_target)  # lift its keep-out for the look
         self.lanes_done = self.lanes_skipped = 0
         self.gave_up = False
         self.legs.clear()
