@@ -40,9 +40,11 @@ def _logging(quiet: bool = False) -> None:
     logging.basicConfig(level=level, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
-def _scenario(path: Path | None):
+def _scenario(path: Path | None, robots: int | None = None):
+    """The scenario (the embedded default without a path), with `robots` robots when given; errors exit 2."""
     try:
-        return load_scenario(path)
+        scn = load_scenario(path)
+        return scn.with_robots(robots) if robots else scn
     except ScenarioError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
@@ -77,9 +79,7 @@ def sim(scenario: ScenarioOpt = None, realtime: Annotated[bool, typer.Option(hel
     from services.sim.service import SimOptions, run
 
     _logging()
-    scn = _scenario(scenario)
-    if robots:
-        scn = scn.with_robots(robots)
+    scn = _scenario(scenario, robots)
     try:
         hil_robots = dict(parse_hil_option(h) for h in hil or ())
     except ValueError as e:
@@ -106,16 +106,13 @@ def agent(robot: Annotated[str, typer.Option("--robot", "-r", help="Robot id in 
     from services.robot_agent.service import run
 
     _logging()
-    scn = _scenario(scenario)
-    if robots:
-        scn = scn.with_robots(robots)
+    scn = _scenario(scenario, robots)
     try:
-        spec = scn.robot(robot)
+        scn.robot(robot)
     except KeyError as e:
         _fail(str(e).strip("'\""))
     if link is not None:
         scn = replace(scn, robots=tuple(replace(r, link=link) if r.id == robot else r for r in scn.robots))
-    del spec
     raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, robot,
                          **({"state_dir": state_dir} if state_dir else {})))
 
@@ -130,9 +127,7 @@ def coordinator(scenario: ScenarioOpt = None,
     from services.coordinator.service import run
 
     _logging()
-    scn = _scenario(scenario)
-    if robots:
-        scn = scn.with_robots(robots)
+    scn = _scenario(scenario, robots)
     raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn,
                          **({"db": db} if db else {})))
 
@@ -173,9 +168,7 @@ def up(scenario: ScenarioOpt = None,
     _logging(quiet=json_out)
     if not (viewer in ("spawn", "web", "none") or viewer.startswith("save:")):
         _fail(f"--viewer: expected spawn, web, save:FILE or none, got {viewer!r}")
-    scn = _scenario(scenario)
-    if robots:
-        scn = scn.with_robots(robots)
+    scn = _scenario(scenario, robots)
     opts = UpOptions(scenario_path=str(scenario) if scenario else None, robots=robots, viewer=viewer, seed=seed,
                      db=str(db) if db else None)
     summary = run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn, opts)

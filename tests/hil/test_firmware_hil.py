@@ -91,8 +91,10 @@ def test_stalled_wheel_is_visible_in_telemetry(harness):
         assert link.last_raw is not None and link.last_raw.stall_right and not link.last_raw.stall_left
         assert abs(link.last_raw.pwm_r) == PROFILE.pwm_max  # the PID pushes against the blocked wheel
         harness.command(cmd="stall", wheel="right", on=False)
-        seen = drive(link, 0.2, 0.0, 3.0)  # released against a full integral: it overshoots, then settles
-        assert statistics.mean(t.wheel_r_radps for t in seen[-5:]) == pytest.approx(
+        # released against a full integral: it overshoots and rings (the firmware's PID runs at 100 ms), then
+        # settles; how long that takes depends on where in the ring the release fell, so allow 6 s
+        seen = drive(link, 0.2, 0.0, 6.0)
+        assert statistics.mean(t.wheel_r_radps for t in seen[-10:]) == pytest.approx(
             0.2 / PROFILE.wheel_radius_m, rel=0.05
         )
     finally:
