@@ -147,14 +147,18 @@ class Bus:
             self.session.close()
 
     # -- publish ----------------------------------------------------------------------------------------------
-    def put(self, key: str, msg: Message, *, express: bool = False) -> None:
-        """Publish one message on `key` (a declared publisher per key is reused)."""
+    def put(self, key: str, msg: Message, *, express: bool = False, droppable: bool = False) -> None:
+        """Publish one message on `key` (a declared publisher per key is reused).
+
+        Congestion control is BLOCK unless `droppable`: zenoh's default (DROP) silently loses messages when a
+        queue fills in a burst, and a lost command stalls a lockstep tick for its whole deadline."""
         pub = self._publishers.get(key)
         if pub is None:
             with self._lock:
                 pub = self._publishers.get(key)
                 if pub is None:
-                    pub = self.session.declare_publisher(key, express=express)
+                    cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
+                    pub = self.session.declare_publisher(key, express=express, congestion_control=cc)
                     self._publishers[key] = pub
         pub.put(msg.encode())
         self.stats.sent[key] += 1
