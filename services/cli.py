@@ -156,7 +156,7 @@ def viewer(scenario: ScenarioOpt = None,
 @app.command()
 def up(scenario: ScenarioOpt = None,
        robots: Annotated[int | None, typer.Option(help="Number of robots (default: the scenario's)")] = None,
-       viewer: Annotated[str, typer.Option("--viewer", help="spawn | web | save:FILE | none")] = "save:mission.rrd",
+       viewer: Annotated[str, typer.Option("--viewer", help="spawn | web | save:FILE | none (no display: spawn saves a .rrd in the run dir)")] = "spawn",
        seed: Annotated[int, typer.Option(help="Seed of the simulator's noise")] = 0,
        db: Annotated[Path | None, typer.Option(help="Coordinator's SQLite file (default: a temporary one)")] = None,
        json_out: JsonOpt = False,
