@@ -154,7 +154,6 @@ class AgentCore:
         self.safety_streak = 0
         self.gave_up = False
         self.confirm_target: tuple[float, float] | None = None
-        self.make_room = False
         self._edt = None
         self._edt_version = -1
 
