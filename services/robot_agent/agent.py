@@ -69,6 +69,19 @@ class TickResult:
     path: np.ndarray | None = None  # a new planned path to publish
 
 
+def _locate_many(tr: PathTrack, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PathTrack.locate for many stations at once: (x, y, beta) arrays (stations clamped to the path)."""
+    p, st = tr.points, tr.station_m
+    s = np.clip(np.asarray(stations, dtype=float).reshape(-1), 0.0, tr.length_m)
+    if len(p) == 1:
+        return np.full(len(s), p[0, 0]), np.full(len(s), p[0, 1]), np.zeros(len(s))
+    i = np.minimum(np.searchsorted(st, s, side="right") - 1, len(p) - 2)
+    i = np.maximum(i, 0)
+    t = (s - st[i]) / (st[i + 1] - st[i])
+    d = p[i + 1] - p[i]
+    return p[i, 0] + t * d[:, 0], p[i, 1] + t * d[:, 1], np.arctan2(d[:, 1], d[:, 0])
+
+
 def _prune_ends(path: np.ndarray, near_m: float) -> np.ndarray:
     """Drop the cell centres next to the exact start and goal that a grid planner puts in: they make a
     zig-zag of a few millimetres whose direction is meaningless, and the start's direction matters here."""
@@ -414,11 +427,8 @@ class AgentCore:
         """Where the body centre will be when h is at these stations: one detector offset behind, along the
         path (the grid is the centre's free space; h itself may go nearer the border than the body)."""
         a = self.profile.detector_offset_m
-        out = np.empty((len(stations), 2))
-        for i, v in enumerate(stations):
-            x, y, beta, _ = tr.locate(float(v))
-            out[i] = (x - a * math.cos(beta), y - a * math.sin(beta))
-        return out
+        x, y, beta = _locate_many(tr, stations)
+        return np.column_stack([x - a * np.cos(beta), y - a * np.sin(beta)])
 
     def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
         if leg.track is None:
@@ -446,7 +456,7 @@ class AgentCore:
         assert leg.track is not None
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = np.array([tr.locate(v)[:2] for v in s]).reshape(-1, 2)
+        pts = np.column_stack(_locate_many(tr, s)[:2])
         centres = self._centres(tr, s)
         free = np.asarray(self.grid.is_free(centres[:, 0], centres[:, 1]), dtype=bool)
         blocked_idx = np.flatnonzero(~free)
@@ -785,7 +795,7 @@ class AgentCore:
         if tr is None:
             return False
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = np.vstack([np.array([tr.locate(float(v))[:2] for v in s]).reshape(-1, 2), self._centres(tr, s)])
+        pts = np.vstack([np.column_stack(_locate_many(tr, s)[:2]), self._centres(tr, s)])
         r, c = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
         ok = self.grid.in_bounds_cell(r, c)
         return bool(ok.all() and self.swept[r, c].all())
@@ -799,7 +809,7 @@ class AgentCore:
         if len(s) < 2:
             return leg.progress_m
         hx, hy = self.odom.h
-        pts = np.array([tr.locate(float(v))[:2] for v in s])
+        pts = np.column_stack(_locate_many(tr, s)[:2])
         i = int(np.argmin(np.hypot(pts[:, 0] - hx, pts[:, 1] - hy)))
         return float(s[i]) if i > 0 else leg.progress_m
 
