@@ -157,8 +157,9 @@ def test_delay_and_loss_on_a_robot_link(topology: Topology, loss_pct: int) -> No
     res = sh(NETNS / "impair.sh", topology.prefix, "rob1", str(delay_ms), str(loss_pct), "7", check=False)
     assert res.returncode == 0, res.stderr
     impaired_from = time.monotonic() + 0.5  # what was in flight before
-    assert at_coord.wait(lambda e: "payload" in e, 10.0, after=impaired_from + 4.0), "rob1 -> base, impaired"
-    assert at_r1.wait(lambda e: "payload" in e, 10.0, after=impaired_from + 4.0), "base -> rob1, impaired"
+    # at 30 % loss TCP's retransmission back-off can hold a link for several seconds: allow 30 s, bounded
+    assert at_coord.wait(lambda e: "payload" in e, 30.0, after=impaired_from + 4.0), "rob1 -> base, impaired"
+    assert at_r1.wait(lambda e: "payload" in e, 30.0, after=impaired_from + 4.0), "base -> rob1, impaired"
     lat = sorted(_latencies(at_coord, f"{F}/robot/r1/status", impaired_from))
     assert lat, "no message crossed the impaired link"
     median = lat[len(lat) // 2]
