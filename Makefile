@@ -32,7 +32,7 @@ test: $(STAMP) apt firmware
 	$(BIN)/python -m pytest
 
 test-faults: $(STAMP) apt firmware
-	$(BIN)/python -m pytest -m faults tests/system/test_field_mission.py
+	$(BIN)/python -m pytest -m faults tests/system
 
 bench: $(STAMP)
 	$(BIN)/swarm bench
