@@ -37,7 +37,8 @@ from tests.hil.conftest import ELF
 
 MISSION_DEADLINE_S = 90.0  # wall clock; the mission takes about 20 s of it
 START_DEADLINE_S = 30.0
-POSE_MARGIN_M = 0.03  # odometry (Euler on the firmware's measured speeds) against the true arc motion
+POSE_MARGIN_M = 0.06  # odometry (Euler on the firmware's measured speeds) against the true arc motion, and the
+# firmware's 100 ms wheel PID, which rings (see firmware/README.md): r2 may weave and end a few cm off
 POST = (0.455, 0.925, 0.03)  # x, y, radius (m): beside r2's lane (y = 0.755), 0.08 m from its left rim
 REPORT_MARGIN_M = 0.01  # odometry, the sensor's ray, the firmware's echo timing
 
