@@ -57,6 +57,8 @@ class RobotProfile:
     # (an echo may come from anywhere in the cone: the on-axis estimate is off by up to range * sin(cone / 2))
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
+    package_spacing_m: float = 0.3  # the coordinator keeps a robot's next package this far from others' work
+    retreat_max_m: float = 0.12  # how far a robot giving way reverses out of the way of one with right of way
     align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn
     battery_full_v: float = 12.6
     battery_empty_v: float = 9.9
@@ -76,6 +78,7 @@ class RobotProfile:
     # path following (SPEC 3)
     path_gain: float = 12.0
     path_vmax_mps: float = 0.2
+    turn_rate_radps: float = 4.0  # fastest turn on the spot (the body stays put; point h sweeps at a*w)
 
     @property
     def max_wheel_linear_mps(self) -> float:

@@ -106,14 +106,24 @@ class Allocator:
             self.state[pid] = "done"
         return self.give_next(robot, xy)
 
-    def give_next(self, robot: str, xy: tuple[float, float]) -> int | None:
+    def give_next(self, robot: str, xy: tuple[float, float], *, avoid: Sequence[tuple[float, float, float, float]] = (),
+                  keep_m: float = 0.0) -> int | None:
+        """The cheapest open package for the robot. With `avoid` (boxes x0, y0, x1, y1: the other robots' work
+        and where they are), packages nearer than keep_m to one of them cost more, steeply, so robots spread
+        over the field instead of working side by side and meeting at every lane end; if every package is
+        near someone, the cheapest of those still goes."""
         held = self.held_by(robot)
         if held is not None:
             return held
         ids = self.open_ids()
         if not ids:
             return None
-        cost = self.cost_fn(np.array([xy], dtype=float), [self.packages[k] for k in ids])[0]
+        pk = [self.packages[k] for k in ids]
+        cost = self.cost_fn(np.array([xy], dtype=float), pk)[0]
+        if len(avoid) and keep_m > 0:
+            near = keep_m - np.array([[_box_gap(package_box(p), b) for b in avoid] for p in pk]).min(axis=1)
+            scale = float(np.abs(cost).max()) + 1.0
+            cost = cost + scale * np.clip(near / keep_m, 0.0, None)
         k = cheapest(cost)
         if k is None:
             return None
@@ -137,3 +147,17 @@ class Allocator:
     def _give(self, robot: str, pid: int) -> None:
         self.state[pid] = "assigned"
         self.owner[pid] = robot
+
+
+def package_box(p: WorkPackage) -> tuple[float, float, float, float]:
+    """The package's lanes' bounding box (x0, y0, x1, y1) of point h."""
+    xs = [v for ln in p.lanes for v in (ln.x0, ln.x1)]
+    ys = [v for ln in p.lanes for v in (ln.y0, ln.y1)]
+    return (min(xs), min(ys), max(xs), max(ys))
+
+
+def _box_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """Distance between two axis-aligned boxes (0 when they overlap)."""
+    dx = max(a[0] - b[2], b[0] - a[2], 0.0)
+    dy = max(a[1] - b[3], b[1] - a[3], 0.0)
+    return float(np.hypot(dx, dy))

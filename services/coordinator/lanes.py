@@ -467,9 +467,35 @@ def group_packages(
         extra[int(np.argmin(np.abs(centres - across(ln))))].append(ln)
     out = []
     for k, (g, ex) in enumerate(zip(groups, extra, strict=True)):
-        main = [ln for r in g for ln in r]
-        tail = _order_nearest(main[-1].end, ex) if ex else []
-        out.append(WorkPackage(first_id + k, tuple(main + tail)))
+        out.append(WorkPackage(first_id + k, tuple(insert_cheapest([ln for r in g for ln in r], ex))))
+    return out
+
+
+def _hop(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return math.hypot(b[0] - a[0], b[1] - a[1])
+
+
+def insert_cheapest(route: Sequence[Lane], extra: Sequence[Lane]) -> list[Lane]:
+    """Each extra lane (an end cap, a sliver) put where it adds the least travel to the route (cheapest
+    insertion): a row's end cap lands next to its row instead of after the package's last row, which would
+    send the robot back across the whole field for it."""
+    out = list(route)
+    # the longest first: they constrain the route most
+    for ln in sorted(extra, key=lambda e: -e.length_m):
+        if not out:
+            out.append(ln)
+            continue
+        best_k, best = 0, _hop(ln.end, out[0].start)  # before the first lane
+        for k in range(1, len(out) + 1):
+            prev = out[k - 1]
+            if k == len(out):
+                add = _hop(prev.end, ln.start)
+            else:
+                nxt = out[k]
+                add = _hop(prev.end, ln.start) + _hop(ln.end, nxt.start) - _hop(prev.end, nxt.start)
+            if add < best:
+                best_k, best = k, add
+        out.insert(best_k, ln)
     return out
 
 

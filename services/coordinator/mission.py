@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.coordinator.allocation import Allocator
+from services.coordinator.allocation import Allocator, package_box
 from services.coordinator.coverage import CoverageGrid
 from services.coordinator.fusion import DetectorModel, MineMap
 from services.coordinator.lanes import Lane, LaneParams, LanePlanner, WorkPackage, confirm_lane
@@ -320,7 +320,8 @@ class Mission:
                 self._new_task(rs, kind=self.kind, goal=spec.goal)
                 self._event("task_assigned", f"{self.kind} to {spec.goal} for {rs.robot}", rs.robot)
             return
-        pid = self.alloc.give_next(rs.robot, rs.xy)
+        pid = self.alloc.give_next(rs.robot, rs.xy, avoid=self._others_work(rs.robot),
+                                   keep_m=self.profile.package_spacing_m)
         if pid is not None:
             pkg = self.alloc.packages[pid]
             self.store.set_package(pid, "assigned", rs.robot)
@@ -330,6 +331,18 @@ class Mission:
         self._confirm_work(rs)
         if rs.task is None:
             self._send_home(rs)
+
+    def _others_work(self, robot: str) -> list[tuple[float, float, float, float]]:
+        """Where the other robots work: their packages' boxes and their positions (as points)."""
+        out = []
+        for r in self.robots.values():
+            if r.robot == robot or not r.alive:
+                continue
+            out.append((r.xy[0], r.xy[1], r.xy[0], r.xy[1]))
+            pid = self.alloc.held_by(r.robot)
+            if pid is not None:
+                out.append(package_box(self.alloc.packages[pid]))
+        return out
 
     def _send_home(self, rs: RobotState) -> None:
         """No work for this robot now: park it at its start, out of the others' lanes."""

@@ -22,6 +22,7 @@ from scipy import ndimage
 from services.robot_agent.control.path_following import PathTrack, path_step
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner, smooth_path
+from services.robot_agent.planning._core import segments_free
 from shared.geometry import Circle
 from shared.grid import OccupancyGrid
 from shared.kinematics import RobotProfile, limit_wheels, wrap_angle
@@ -47,6 +48,8 @@ class Leg:
     replans: int = 0
     replan_xy: tuple[float, float] | None = None  # where the body was at the last replan
     fast: bool | None = None  # the rest of the leg is over swept ground: full speed
+    hops: deque | None = None  # a straight-hop transit: the hops still to go, each (h path, heading)
+    full_path: np.ndarray | None = None  # the whole planned path of h (for the viewer)
 
 
 @dataclass
@@ -169,6 +172,7 @@ class AgentCore:
         self.confirm_target: tuple[float, float] | None = None
         self._edt = None
         self._edt_version = -1
+        self._turn_sign = 0.0  # the direction of the turn on the spot in progress (0: none)
 
     # -- the world ------------------------------------------------------------------------------------------
     def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
@@ -405,6 +409,16 @@ class AgentCore:
 
     def _start_leg(self, leg: Leg, events: list[str]) -> bool:
         """Make the leg's track; False when it cannot be done (no path)."""
+        leg.hops = None
+        leg.full_path = None
+        if leg.kind == "transit" and leg.approach is not None:
+            hops = self._plan_hops(leg, events)
+            if hops is None:
+                return False
+            leg.hops = deque(hops)
+            leg.full_path = np.vstack([h for h, _ in hops])
+            self._next_hop(leg)
+            return True
         if leg.kind == "transit":
             leg.start_heading = None
             path = self._plan(leg, events)
@@ -422,6 +436,62 @@ class AgentCore:
         if leg.approach is not None:
             leg.end_heading = math.atan2(leg.approach[1], leg.approach[0])
         return True
+
+    def _next_hop(self, leg: Leg) -> None:
+        """Load the next straight hop of a transit: turn on the spot to its heading, then drive it."""
+        assert leg.hops
+        path, heading = leg.hops.popleft()
+        leg.track = PathTrack.from_points(path)
+        leg.progress_m = 0.0
+        leg.aligned = False
+        leg.start_heading = heading
+        leg.fast = None
+        leg.end_heading = math.atan2(leg.approach[1], leg.approach[0]) if not leg.hops and leg.approach else None
+
+    def _plan_hops(self, leg: Leg, events: list[str]) -> list[tuple[np.ndarray, float]] | None:
+        """Plan a lane transit as straight hops of the body centre joined by turns on the spot.
+
+        Straight hops keep the detector leading the body (no sideways sweep of the body on a curve), need
+        fewer corrections than a curve, and give turns on the spot where the body moves nowhere. The A* path of the centre is pulled taut (the farthest vertex in straight free sight, greedily); each
+        hop's path of h is the centre's segment moved forward by the detector offset along it.
+        """
+        o = self.odom
+        start = self._nearest_free(o.x, o.y) or self._nearest_free(o.x, o.y, search_m=0.12)
+        if start is None:
+            events.append("the robot is in a blocked cell with no free cell near it")
+            return None
+        a = self.profile.detector_offset_m
+        assert leg.approach is not None
+        goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
+        goal = self._nearest_free(*goal, search_m=0.03) or goal
+        res = get_planner("astar").plan(self.grid, start, goal)
+        if not res.found:
+            events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
+            return None
+        p = _prune_ends(np.asarray(res.path_m, dtype=float), 1.5 * self.grid.cell_m)
+        p[0] = (o.x, o.y) if bool(self.grid.is_free(o.x, o.y)) else p[0]
+        verts = [p[0]]
+        i = 0
+        while i < len(p) - 1:
+            js = np.arange(i + 1, len(p))
+            ok = segments_free(self.grid, np.repeat(p[i : i + 1], len(js), axis=0), p[js])
+            j = int(js[np.flatnonzero(ok)[-1]]) if ok.any() else i + 1
+            verts.append(p[j])
+            i = j
+        hops = []
+        for v0, v1 in zip(verts[:-1], verts[1:], strict=True):
+            d = v1 - v0
+            n = float(np.hypot(*d))
+            if n < 0.004:
+                continue
+            u = d / n
+            k = max(2, int(n / 0.02) + 1)
+            seg = np.column_stack([np.linspace(v0[0], v1[0], k), np.linspace(v0[1], v1[1], k)]) + a * u
+            hops.append((seg, math.atan2(u[1], u[0])))
+        if not hops:  # already there: only the closing turn is left
+            h = np.array([[o.h[0], o.h[1]], [o.h[0], o.h[1]]])
+            hops.append((h, o.phi))
+        return hops
 
     def _centres(self, tr: PathTrack, stations: np.ndarray) -> np.ndarray:
         """Where the body centre will be when h is at these stations: one detector offset behind, along the
@@ -564,6 +634,25 @@ class AgentCore:
                 return True
         return False
 
+    def _retreat(self) -> tuple[float, float]:
+        """Give way to a robot with the right of way that is stuck near us: reverse straight back (over the
+        ground the body came from, so over nothing the detector has not passed) while that opens the gap, up
+        to `retreat_max_m` per wait."""
+        o = self.odom
+        near = [(math.hypot(x - o.x, y - o.y), x, y) for rid, (x, y, _p, st) in self.others.items()
+                if rid < self.robot and self.stamp_s - st <= 2.0]
+        if not near:
+            return 0.0, 0.0
+        _, rx, ry = min(near)
+        back = (-math.cos(o.phi), -math.sin(o.phi))
+        if back[0] * (o.x - rx) + back[1] * (o.y - ry) <= 0.0:  # reversing would not take us away from it
+            return 0.0, 0.0
+        if self.wait_ticks * 0.5 * self.safe_speed * self.profile.control_period_s > self.profile.retreat_max_m:
+            return 0.0, 0.0
+        u, w = limit_wheels(-0.5 * self.safe_speed, 0.0, self.profile)
+        u, w, blocked = self._safety_filter(u, w)
+        return (0.0, 0.0) if blocked else (u, w)
+
     def _lower_id_close(self) -> bool:
         o = self.odom
         return any(rid < self.robot and math.hypot(x - o.x, y - o.y) < self.profile.robot_clearance_m
@@ -581,9 +670,12 @@ class AgentCore:
         saved = self.grid
         tmp = self.grid.copy()
         o = self.odom
+        # the centre must keep the safety filter's robot distance (2 body radii + 0.03) and a little more;
+        # the grid already inflates every disc by the body radius and the planning margin
+        r = max(self.grid.cell_m, 2 * self.profile.body_radius_m + 0.04 - tmp.inflation_m)
         for x, y, _phi, stamp in self.others.values():
             if self.stamp_s - stamp <= 2.0 and math.hypot(x - o.x, y - o.y) < 2 * self.profile.robot_clearance_m:
-                tmp.add_disc(x, y, self.profile.body_radius_m + 0.04)  # clear of the safety filter's reach
+                tmp.add_disc(x, y, r)
         self.grid = tmp
         try:
             ok = self._start_leg(leg, events) if leg.kind == "transit" else self._detour(leg, events)
@@ -620,7 +712,7 @@ class AgentCore:
                 if self.backoff is None and self.legs and not self._detour(self.legs[0], events):
                     self._drop_leg(events)
                 if self.legs and self.legs[0].track is not None and self.backoff is None:
-                    new_path = self.legs[0].track.points
+                    new_path = self._leg_path(self.legs[0])
             else:
                 self._ranges(tel, detections)
                 if self.grid.version != self.checked_version and self.legs and self._blocked_ahead(self.legs[0]):
@@ -628,7 +720,7 @@ class AgentCore:
                     if not self._detour(self.legs[0], events):
                         self._drop_leg(events)
                     elif self.legs and self.legs[0].track is not None:
-                        new_path = self.legs[0].track.points
+                        new_path = self._leg_path(self.legs[0])
                 self.checked_version = self.grid.version
                 u, w, gain, ex, ey, started = self._follow(events)
                 if started is not None:
@@ -646,8 +738,11 @@ class AgentCore:
                     self.safety_streak = 0
                 blocked_by_robot = self._yield_to_others() or (stopped and self._robot_close())
                 if blocked_by_robot:
-                    u = w = 0.0
+                    turning = u == 0.0 and w != 0.0  # a turn on the spot moves the body nowhere: let it be
+                    u, w = (0.0, w) if turning else (0.0, 0.0)
                     self.wait_ticks += 1
+                    if not turning and self.wait_ticks >= 30 and self._lower_id_close():
+                        u, w = self._retreat()
                     # the robot without the right of way gets out of the way soon; the one with it waits longer
                     period = 10 if self._lower_id_close() else 150
                     if self.wait_ticks % period == 0 and self.legs:
@@ -734,7 +829,7 @@ class AgentCore:
                         self._drop_leg(events)
                         continue
                     leg = self.legs[0]
-                started = leg.track.points if leg.track is not None else None
+                started = self._leg_path(leg)
             assert leg.track is not None
             o = self.odom
             if not leg.aligned:
@@ -743,6 +838,10 @@ class AgentCore:
                     if turn is not None:
                         return 0.0, turn, 0.0, 0.0, 0.0, started
                 leg.aligned = True
+            if leg.progress_m >= leg.track.length_m and leg.hops:
+                self._next_hop(leg)
+                started = leg.full_path
+                continue
             if leg.progress_m >= leg.track.length_m and leg.end_heading is not None:
                 turn = self._turn_to(leg.end_heading)
                 if turn is not None:
@@ -753,16 +852,17 @@ class AgentCore:
             leg.progress_m = self._catch_up(leg)
             if leg.kind != "transit":
                 speed = leg.speed_mps
-            elif leg.fast is None or (self.tick % 10 == 0):
-                leg.fast = self._over_swept(leg)
-                speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
             else:
+                if leg.fast is None or (self.tick % 10 == 0):
+                    leg.fast = self._over_swept(leg)
+                # over ground not swept, a mine can enter the footprint from its side (the ground beside a
+                # transit was not swept as a neighbouring lane's is): the side-lead speed
                 speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=speed, tolerance_m=tol)
             leg.progress_m = out.progress_m
             if out.done or (out.at_end and out.error_m <= tol):
-                if leg.end_heading is not None:
+                if leg.end_heading is not None or leg.hops:
                     leg.progress_m = leg.track.length_m
                     continue
                 self.legs.popleft()
@@ -771,6 +871,12 @@ class AgentCore:
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started
+
+    @staticmethod
+    def _leg_path(leg: Leg) -> np.ndarray | None:
+        if leg.full_path is not None:
+            return leg.full_path
+        return leg.track.points if leg.track is not None else None
 
     def _mark_swept(self) -> None:
         """Mark the detector's footprint at h (shrunk by the odometry's uncertainty) as swept."""
@@ -819,9 +925,19 @@ class AgentCore:
         it keeps h ahead of the body (following a path backwards would put the body ahead of the detector)."""
         err = float(wrap_angle(heading - self.odom.phi))
         if abs(err) < tol_rad:
+            self._turn_sign = 0.0
             return None
+        # near a half turn the shorter way flips with every step: keep the direction the turn started in
+        if self._turn_sign and abs(err) > math.pi / 2 and math.copysign(1.0, err) != self._turn_sign:
+            err = err + self._turn_sign * 2 * math.pi
+        if self._turn_sign and math.copysign(1.0, err) != self._turn_sign and abs(err) < 3 * tol_rad:
+            # it turned through the heading (the motors' lag carries it on): done, the path controller takes
+            # the few hundredths of a radian left; turning back would rock about the heading for ever
+            self._turn_sign = 0.0
+            return None
+        self._turn_sign = math.copysign(1.0, err)
         # at least 0.8 rad/s: slower turns ask the wheels for speeds inside the motors' dead zone
-        w = math.copysign(max(0.8, min(2.0, 2.5 * abs(err))), err)
+        w = math.copysign(max(0.8, min(self.profile.turn_rate_radps, 2.5 * abs(err))), err)
         return limit_wheels(0.0, w, self.profile)[1]
 
     def status(self, outbox: int = 0) -> Status:

@@ -84,7 +84,7 @@ def path_step(
 
     progress_m: arc length of the desired point (start at 0, then pass back the returned one).
     gain (1/s) and vmax_mps default to the profile's path_gain and path_vmax_mps; max_speed_mps caps the
-    speed of point h and the feed-forward (e.g. to the mine-safe sweep speed); reach_m (default one tick at
+    speed of point h and the feed-forward (e.g. to the mine-safe sweep speed); reach_m (default three ticks at
     vmax) is how close h must be for pd to move on.
     """
     tr = track if isinstance(track, PathTrack) else PathTrack.from_points(track)
@@ -93,7 +93,10 @@ def path_step(
     if max_speed_mps is not None:
         vmax = min(vmax, max_speed_mps)
     ts = profile.control_period_s
-    reach = vmax * ts if reach_m is None else reach_m
+    # pd waits for h only when h is well behind (three ticks at vmax): a one-tick reach stops pd at every small
+    # lag of the motors, and that stop-and-go rocks the heading (the lanes wobbled 8 mm rms, 18 mm at worst,
+    # against 2.5 and 12 with three ticks, and took 40 % longer)
+    reach = 3.0 * vmax * ts if reach_m is None else reach_m
     x, y, phi = pose
     a = profile.detector_offset_m
     hx, hy = (float(v) for v in point_h(x, y, phi, a))
