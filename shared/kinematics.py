@@ -51,8 +51,9 @@ class RobotProfile:
     # agent behaviour
     plan_margin_m: float = 0.02  # planners inflate obstacles by body_radius_m + this (lanes keep 0.022)
     border_margin_m: float = 0.01  # and the field border by body_radius_m + this
-    safety_margin_m: float = 0.012  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
-    keepout_radius_m: float = 0.05  # a detected mine blocks a disc this big (plus the body inflation): odometry drifts
+    safety_margin_m: float = 0.008  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
+    keepout_radius_m: float = 0.035  # a detected mine blocks a disc this big (plus the body inflation): how far a
+    # single pass can misplace it (a footprint radius across the track, more along it after a stop) + 1 cm
     obstacle_report_range_m: float = 0.2  # range readings nearer than this become obstacles in the agent's map
     # (an echo may come from anywhere in the cone: the on-axis estimate is off by up to range * sin(cone / 2))
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big

@@ -66,6 +66,7 @@ class RandomSpec:
     obstacle_radius: tuple[float, float] = (0.03, 0.08)
     min_spacing: float = 0.1  # between any two placed things, metres
     start_clearance: float = 0.15  # nothing placed this close to a robot's start
+    mine_edge_clearance: float = 0.03  # no random mine nearer the field's edge than this
     known: bool = False  # are the random obstacles known to the planners beforehand
 
 
@@ -185,8 +186,9 @@ class Scenario:
                     break
         for _ in range(spec.mines):
             for _attempt in range(2000):
-                x = float(rng.uniform(x0 + 0.03, x1 - 0.03))
-                y = float(rng.uniform(y0 + 0.03, y1 - 0.03))
+                e = spec.mine_edge_clearance
+                x = float(rng.uniform(x0 + e, x1 - e))
+                y = float(rng.uniform(y0 + e, y1 - e))
                 if free(x, y, 0.0):
                     mines.append(Mine(x, y))
                     placed.append((x, y, 0.0))
@@ -404,6 +406,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
             obstacle_radius=(rr[0], rr[1]),
             min_spacing=r.number("min_spacing", 0.1, minimum=0.0),
             start_clearance=r.number("start_clearance", 0.15, minimum=0.0),
+            mine_edge_clearance=r.number("mine_edge_clearance", 0.03, minimum=0.0),
             known=r.boolean("known", False),
         )
         r.done()

@@ -107,11 +107,12 @@ class Allocator:
         return self.give_next(robot, xy)
 
     def give_next(self, robot: str, xy: tuple[float, float], *, avoid: Sequence[tuple[float, float, float, float]] = (),
-                  keep_m: float = 0.0) -> int | None:
-        """The cheapest open package for the robot. With `avoid` (boxes x0, y0, x1, y1: the other robots' work
-        and where they are), packages nearer than keep_m to one of them cost more, steeply, so robots spread
-        over the field instead of working side by side and meeting at every lane end; if every package is
-        near someone, the cheapest of those still goes."""
+                  keep_m: float = 0.0, exclude: Sequence[tuple[float, float, float, float]] = ()) -> int | None:
+        """The cheapest open package for the robot. With `avoid` (boxes x0, y0, x1, y1: where the other robots
+        are), packages nearer than keep_m to one of them cost more, steeply, so robots spread over the field
+        instead of working side by side and meeting at every lane end. Packages nearer than keep_m to a box
+        in `exclude` (the other robots' packages) are not given at all: when the work left is all beside
+        someone else's, fewer robots do it rather than jam each other in one corner."""
         held = self.held_by(robot)
         if held is not None:
             return held
@@ -124,6 +125,9 @@ class Allocator:
             near = keep_m - np.array([[_box_gap(package_box(p), b) for b in avoid] for p in pk]).min(axis=1)
             scale = float(np.abs(cost).max()) + 1.0
             cost = cost + scale * np.clip(near / keep_m, 0.0, None)
+        if len(exclude) and keep_m > 0:
+            gap = np.array([[_box_gap(package_box(p), b) for b in exclude] for p in pk]).min(axis=1)
+            cost = np.where(gap < keep_m, np.inf, cost)
         k = cheapest(cost)
         if k is None:
             return None

@@ -55,6 +55,7 @@ class RobotState:
     finished: bool = False  # navigate/explore: its goal is reached
     confirm_id: int | None = None  # the candidate it is confirming
     parked: bool = False  # sent home for want of work
+    park_goal: tuple[float, float] | None = None  # where it was sent to park
 
 
 @dataclass
@@ -65,6 +66,10 @@ class Outbox:
     acks: list[DetectionAck] = field(default_factory=list)
     events: list[Event] = field(default_factory=list)
     map: MapUpdate | None = None
+
+
+def _point_box_gap(x: float, y: float, b: tuple[float, float, float, float]) -> float:
+    return math.hypot(max(b[0] - x, x - b[2], 0.0), max(b[1] - y, y - b[3], 0.0))
 
 
 def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
@@ -309,7 +314,7 @@ class Mission:
                             updated_s=self.stamp_s)
         return task
 
-    def _give_work(self, rs: RobotState) -> None:
+    def _give_work(self, rs: RobotState, *, park: bool = True) -> None:
         if not rs.alive or self.done:
             return
         if rs.task is not None:
@@ -320,8 +325,8 @@ class Mission:
                 self._new_task(rs, kind=self.kind, goal=spec.goal)
                 self._event("task_assigned", f"{self.kind} to {spec.goal} for {rs.robot}", rs.robot)
             return
-        pid = self.alloc.give_next(rs.robot, rs.xy, avoid=self._others_work(rs.robot),
-                                   keep_m=self.profile.package_spacing_m)
+        pid = self.alloc.give_next(rs.robot, rs.xy, avoid=self._others_work(rs.robot, positions=True),
+                                   exclude=self._others_work(rs.robot, positions=False), keep_m=self.keep_m)
         if pid is not None:
             pkg = self.alloc.packages[pid]
             self.store.set_package(pid, "assigned", rs.robot)
@@ -329,35 +334,100 @@ class Mission:
             self._event("task_assigned", f"package {pid} ({len(pkg.lanes)} lanes) to {rs.robot}", rs.robot)
             return
         self._confirm_work(rs)
-        if rs.task is None:
+        if rs.task is None and park:
             self._send_home(rs)
 
-    def _others_work(self, robot: str) -> list[tuple[float, float, float, float]]:
-        """Where the other robots work: their packages' boxes and their positions (as points)."""
+    def _others_work(self, robot: str, *, positions: bool) -> list[tuple[float, float, float, float]]:
+        """Where the other robots work: their packages' boxes and the candidates they confirm, plus (with
+        `positions`) where they are, as points."""
         out = []
         for r in self.robots.values():
             if r.robot == robot or not r.alive:
                 continue
-            out.append((r.xy[0], r.xy[1], r.xy[0], r.xy[1]))
+            if positions:
+                out.append((r.xy[0], r.xy[1], r.xy[0], r.xy[1]))
             pid = self.alloc.held_by(r.robot)
             if pid is not None:
                 out.append(package_box(self.alloc.packages[pid]))
+            if r.task is not None and r.task.kind == "confirm" and r.task.goal is not None:
+                gx, gy = r.task.goal
+                out.append((gx, gy, gx, gy))
         return out
 
+    @property
+    def keep_m(self) -> float:
+        """How far apart robots' work is kept: the profile's spacing, less on a field too small for the
+        fleet at that spacing (every robot must still get work at the start)."""
+        x0, y0, x1, y1 = self.bounds
+        across = (y1 - y0) if self.lanes.axis == "x" else (x1 - x0)
+        return min(self.profile.package_spacing_m, 0.5 * across / max(1, len(self.robots)))
+
     def _send_home(self, rs: RobotState) -> None:
-        """No work for this robot now: park it at its start, out of the others' lanes."""
-        spec = self.scenario.robot(rs.robot)
-        if math.hypot(rs.xy[0] - spec.start[0], rs.xy[1] - spec.start[1]) > 0.05 and not rs.parked:
-            rs.parked = True
-            self._new_task(rs, kind="home")
+        """No work for this robot now: park it out of the way of the work that is left (where it stands, if
+        that is far enough from it), so that it blocks no one's lane, lane end or transit."""
+        if rs.parked:
+            return
+        rs.parked = True
+        spot = self._parking_spot(rs)
+        if spot is not None and math.hypot(spot[0] - rs.xy[0], spot[1] - rs.xy[1]) > 0.05:
+            rs.park_goal = spot
+            self._new_task(rs, kind="home", goal=spot)
+
+    def _parking_spot(self, rs: RobotState) -> tuple[float, float] | None:
+        """The nearest place at least `package_spacing_m` from every piece of work left (open and assigned
+        packages, candidates to confirm) and from the other robots and their parking spots; the farthest
+        such place when none is that far. Candidates on a 0.1 m lattice with the body clear of known
+        obstacles and the border."""
+        x0, y0, x1, y1 = self.bounds
+        c = self.lanes.params.clearance_m
+        xs, ys = np.meshgrid(np.arange(x0 + c, x1 - c + 1e-9, 0.1), np.arange(y0 + c, y1 - c + 1e-9, 0.1))
+        px, py = xs.ravel(), ys.ravel()
+        ok = self.lanes.clearance(px, py) >= c + 0.01
+        px, py = px[ok], py[ok]
+        if not len(px):
+            return None
+        boxes = [package_box(self.alloc.packages[k]) for k, st in self.alloc.state.items()
+                 if st in ("open", "assigned")]
+        pts = [(m.x, m.y) for m in self.map.needs_look()]
+        for r in self.robots.values():
+            if r.robot != rs.robot and r.alive:
+                pts.append(r.xy)
+                if r.park_goal is not None and r.parked:
+                    pts.append(r.park_goal)
+        d = np.full(len(px), np.inf)
+        for bx0, by0, bx1, by1 in boxes:
+            dx = np.maximum(np.maximum(bx0 - px, px - bx1), 0.0)
+            dy = np.maximum(np.maximum(by0 - py, py - by1), 0.0)
+            d = np.minimum(d, np.hypot(dx, dy))
+        for qx, qy in pts:
+            d = np.minimum(d, np.hypot(px - qx, py - qy))
+        here = np.hypot(px - rs.xy[0], py - rs.xy[1])
+        keep = self.keep_m
+        far = d >= keep
+        i = int(np.argmin(np.where(far, here, np.inf))) if far.any() else int(np.argmax(d))
+        # standing where it is will do if that is as far from the work as the spot found
+        mine = min([math.hypot(rs.xy[0] - qx, rs.xy[1] - qy) for qx, qy in pts] or [math.inf])
+        for bx0, by0, bx1, by1 in boxes:
+            mine = min(mine, math.hypot(max(bx0 - rs.xy[0], rs.xy[0] - bx1, 0.0), max(by0 - rs.xy[1], rs.xy[1] - by1, 0.0)))
+        if mine >= min(keep, float(d[i])):
+            return None
+        return (float(px[i]), float(py[i]))
 
     def _assign_idle(self) -> None:
         for rs in self.robots.values():
-            if rs.alive and (rs.task is None or (rs.task.kind == "home" and self._work_open())):
-                if rs.task is not None:  # called back from parking: new work came up
-                    rs.task = None
-                rs.parked = False if rs.task is None and self._work_open() else rs.parked
+            if not rs.alive:
+                continue
+            if rs.task is None:
+                rs.parked = False if self._work_open() else rs.parked
                 self._give_work(rs)
+            elif rs.task.kind == "home" and self._work_open():
+                # called back from parking if work came up that it may take; else it goes on parking (a new
+                # parking task every tick would restart its transit for ever)
+                saved, acked, sent = rs.task, rs.acked, rs.last_sent_s
+                rs.task = None
+                self._give_work(rs, park=False)
+                if rs.task is None:
+                    rs.task, rs.acked, rs.last_sent_s = saved, acked, sent
 
     def _work_open(self) -> bool:
         return bool(self.alloc.open_ids())
@@ -366,9 +436,12 @@ class Mission:
         """A second look at a candidate, preferably by a robot that has not looked at it yet."""
         busy = {r.confirm_id for r in self.robots.values() if r.confirm_id is not None}
         best = None
+        others = self._others_work(rs.robot, positions=False)
         for c in self.map.needs_look():
             if c.mine_id in busy or self.looks.get(c.mine_id, 0) >= MAX_LOOKS_PER_CANDIDATE:
                 continue
+            if any(_point_box_gap(c.x, c.y, b) < self.keep_m for b in others):
+                continue  # beside another robot's work: later, or by that robot
             looked = {r for r, _ in c.looks}
             score = (rs.robot in looked, math.hypot(c.x - rs.xy[0], c.y - rs.xy[1]))
             if best is None or score < best[0]:
@@ -380,7 +453,8 @@ class Mission:
         h0 = next((h for _, h in c.looks if h is not None), 0.0)
         lane = None
         for dh in (math.pi / 2, -math.pi / 2, math.pi, 0.0):
-            lane = confirm_lane(self.lanes, c.x, c.y, h0 + dh, uncertainty_m=0.01)
+            # a single pass places a mine only to within the footprint radius across it: stop that much shorter
+            lane = confirm_lane(self.lanes, c.x, c.y, h0 + dh, uncertainty_m=self.profile.detector_radius_m)
             if lane is not None:
                 break
         self.looks[c.mine_id] = self.looks.get(c.mine_id, 0) + 1

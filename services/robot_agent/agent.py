@@ -163,6 +163,7 @@ class AgentCore:
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.known_shapes = scenario.resolved().known_obstacles
         self.wait_ticks = 0
+        self.retreat_m = 0.0  # reversed so far to give way, in this wait
         self.lanes_done = 0
         self.lanes_skipped = 0
         self.checked_version = -1  # the grid version the current leg was last checked against
@@ -170,6 +171,7 @@ class AgentCore:
         self.safety_streak = 0
         self.gave_up = False
         self.confirm_target: tuple[float, float] | None = None
+        self.lifted: tuple[float, float] | None = None  # the candidate whose keep-out a look has lifted
         self._edt = None
         self._edt_version = -1
         self._turn_sign = 0.0  # the direction of the turn on the spot in progress (0: none)
@@ -186,8 +188,8 @@ class AgentCore:
     def on_known_mine(self, x: float, y: float) -> None:
         """A mine the fleet knows (from the coordinator's map): keep out of it. The candidate a confirm task
         looks at is the exception while the look lasts: its half pass stops the body short of it by itself."""
-        t = self.confirm_target
-        if t is not None and self.state == "moving" and math.hypot(x - t[0], y - t[1]) < 0.03:
+        t = self.lifted
+        if t is not None and math.hypot(x - t[0], y - t[1]) < 0.03:
             return
         if all(math.hypot(x - mx, y - my) > 0.02 for mx, my in self.mines):
             self.mines.append((x, y))
@@ -218,10 +220,11 @@ class AgentCore:
             self.detail = f"task {self.task.task_id} pre-empted by {task.task_id}"
         self.task = task
         self.task_state = "accepted"
+        self._restore_keepout()
         self.confirm_target = None
         if task.kind == "confirm" and task.goal is not None:
+            # its keep-out stays while the robot goes there, and is lifted only for the look itself
             self.confirm_target = (float(task.goal[0]), float(task.goal[1]))
-            self.on_rejected_mine(*self.confirm_target)  # lift its keep-out for the look
         self.lanes_done = self.lanes_skipped = 0
         self.gave_up = False
         self.legs.clear()
@@ -233,8 +236,9 @@ class AgentCore:
         if task.kind == "stop":
             self.state, self.task_state = "stopped", "done"
             return True
-        if task.kind == "home":
-            self.legs.append(Leg("transit", self.home, speed_mps=speed))
+        if task.kind == "home":  # to its start, or to the parking spot the coordinator chose
+            target = (float(task.goal[0]), float(task.goal[1])) if task.goal is not None else self.home
+            self.legs.append(Leg("transit", target, speed_mps=speed))
         elif task.kind in ("navigate", "explore") and task.goal is not None:
             self.legs.append(Leg("transit", (float(task.goal[0]), float(task.goal[1])), speed_mps=speed))
         elif task.kind == "sweep":
@@ -260,6 +264,21 @@ class AgentCore:
             return True
         self.state = "moving"
         return True
+
+    def _lift_keepout(self) -> None:
+        """The look at a candidate starts: lift its keep-out (the half pass stops the body short of it)."""
+        t = self.confirm_target
+        if t is None or self.lifted is not None:
+            return
+        known = [(mx, my) for mx, my in self.mines if math.hypot(mx - t[0], my - t[1]) < 0.03]
+        self.on_rejected_mine(*t)
+        self.lifted = known[0] if known else t
+
+    def _restore_keepout(self) -> None:
+        """The look is over (or pre-empted): the candidate is a keep-out again until the fleet rejects it."""
+        t, self.lifted = self.lifted, None
+        if t is not None:
+            self.on_known_mine(*t)
 
     def _confirm_legs(self, goal: tuple[float, float], speed: float) -> list[Leg]:
         """Approach the candidate from across the lanes (another heading than the sweep's), then scan over it."""
@@ -386,7 +405,7 @@ class AgentCore:
         if abs(u) * t_stop < 1e-4:
             return u, w, False
         # odometry drifts: the margin grows with how far the pose is trusted (capped: beyond that, stop anyway)
-        slack = min(2.0 * o.sigma_m, 0.006)  # below the planning inflation, or planned paths would stall
+        slack = min(2.0 * o.sigma_m, 0.004)  # below the planning inflation, or planned paths would stall
         need = self.profile.body_radius_m + self.profile.safety_margin_m + slack
         here = self._contact_distance(o.x, o.y)
         robots = [(rx, ry) for rx, ry, _p, st in self.others.values() if self.stamp_s - st <= 2.0]
@@ -427,6 +446,8 @@ class AgentCore:
         else:
             assert leg.path is not None
             path = leg.path
+            if leg.kind == "scan":
+                self._lift_keepout()
         leg.track = PathTrack.from_points(path)
         leg.progress_m = 0.0
         leg.aligned = False
@@ -469,7 +490,10 @@ class AgentCore:
             events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
             return None
         p = _prune_ends(np.asarray(res.path_m, dtype=float), 1.5 * self.grid.cell_m)
-        p[0] = (o.x, o.y) if bool(self.grid.is_free(o.x, o.y)) else p[0]
+        if bool(self.grid.is_free(o.x, o.y)):
+            p[0] = (o.x, o.y)
+        else:  # the body is inside an inflated border (odometry, a new keep-out): first hop out to free space
+            p = np.vstack([[o.x, o.y], p])
         verts = [p[0]]
         i = 0
         while i < len(p) - 1:
@@ -523,7 +547,8 @@ class AgentCore:
             if ok:
                 leg.replans = 0  # a new obstacle, planned round: only replans that fail count toward giving up
             return ok
-        assert leg.track is not None
+        if leg.track is None:  # not started yet: it is checked (and detoured) when it starts
+            return True
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
         pts = np.column_stack(_locate_many(tr, s)[:2])
@@ -647,11 +672,14 @@ class AgentCore:
         back = (-math.cos(o.phi), -math.sin(o.phi))
         if back[0] * (o.x - rx) + back[1] * (o.y - ry) <= 0.0:  # reversing would not take us away from it
             return 0.0, 0.0
-        if self.wait_ticks * 0.5 * self.safe_speed * self.profile.control_period_s > self.profile.retreat_max_m:
+        if self.retreat_m >= self.profile.retreat_max_m:
             return 0.0, 0.0
         u, w = limit_wheels(-0.5 * self.safe_speed, 0.0, self.profile)
         u, w, blocked = self._safety_filter(u, w)
-        return (0.0, 0.0) if blocked else (u, w)
+        if blocked:
+            return 0.0, 0.0
+        self.retreat_m += abs(u) * self.profile.control_period_s
+        return u, w
 
     def _lower_id_close(self) -> bool:
         o = self.odom
@@ -709,7 +737,13 @@ class AgentCore:
                 u = w = 0.0
             elif self.backoff is not None:
                 u, w = self._back_off(events)
-                if self.backoff is None and self.legs and not self._detour(self.legs[0], events):
+                if self.backoff is None and self.legs and self.legs[0].kind == "scan":
+                    # the look saw metal: that is its answer (the coordinator fuses it); going on would only
+                    # bring the body nearer the mine
+                    events.append("the look found metal: done looking")
+                    self.legs.clear()
+                    self._maybe_finish(events)
+                elif self.backoff is None and self.legs and not self._detour(self.legs[0], events):
                     self._drop_leg(events)
                 if self.legs and self.legs[0].track is not None and self.backoff is None:
                     new_path = self._leg_path(self.legs[0])
@@ -729,7 +763,12 @@ class AgentCore:
                 if stopped:
                     self.safety_streak += 1
                     self.safety_stops += 1
-                    if self.safety_streak >= 10 and self.legs:  # wedged: replan from here
+                    if self.safety_streak >= 10 and self.legs and self._nearly_there(self.legs[0]):
+                        # the last centimetres of a transit, held back by the margin: start the next leg here
+                        self.safety_streak = 0
+                        events.append("safety stop at the end of a transit: going on from here")
+                        self.legs.popleft()
+                    elif self.safety_streak >= 10 and self.legs:  # wedged: replan from here
                         self.safety_streak = 0
                         events.append("safety stop: the body would touch an obstacle; replanning")
                         if not self._detour(self.legs[0], events):
@@ -749,6 +788,7 @@ class AgentCore:
                         self._replan_around_others(events)
                 else:
                     self.wait_ticks = 0
+                    self.retreat_m = 0.0
         else:
             self.metal_prev = tel.metal
         cmd = Command(robot=self.robot, tick=tel.tick, u_mps=float(u), w_radps=float(w))
@@ -794,6 +834,7 @@ class AgentCore:
     def _maybe_finish(self, events: list[str]) -> None:
         if not self.legs and self.state == "moving":
             self.state = "done"
+            self._restore_keepout()
             # a sweep whose lanes could none of them be reached failed: the coordinator gives them to another
             lanes = len(self.task.lanes) if self.task is not None and self.task.kind == "sweep" else 0
             self.task_state = "failed" if lanes and self.lanes_done == 0 and self.lanes_skipped >= lanes else "done"
@@ -801,7 +842,7 @@ class AgentCore:
                 self.task_state = "failed"
                 self.state = "failed"
                 events.append(f"goal {self.task.goal if self.task else None} not reached: no way there")
-            elif self.task is not None and self.task.kind in ("navigate", "explore", "home"):
+            elif self.task is not None and self.task.kind in ("navigate", "explore"):
                 self.goals_reached += 1
                 events.append(f"goal {self.task.goal} reached")
             else:
@@ -858,6 +899,7 @@ class AgentCore:
                 # over ground not swept, a mine can enter the footprint from its side (the ground beside a
                 # transit was not swept as a neighbouring lane's is): the side-lead speed
                 speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
+            speed = min(speed, self._ramp_down(leg))
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=speed, tolerance_m=tol)
             leg.progress_m = out.progress_m
@@ -871,6 +913,27 @@ class AgentCore:
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started
+
+    def _nearly_there(self, leg: Leg, within_m: float = 0.03) -> bool:
+        """A transit on its last hop with h within `within_m` of its end."""
+        if leg.kind != "transit" or leg.track is None or leg.hops or len(self.legs) < 2:
+            return False
+        end = leg.track.points[-1]
+        hx, hy = self.odom.h
+        return math.hypot(end[0] - hx, end[1] - hy) <= within_m
+
+    def _ramp_down(self, leg: Leg) -> float:
+        """Speed cap that lets h stop at the leg's end instead of coasting past it: the motors take
+        `stopping_time_s` to stop, so the speed is kept below what is left to go over that time. A look at a
+        candidate must stop where it was planned to, and a lane's end is as near an obstacle as planned."""
+        tr = leg.track
+        assert tr is not None
+        if tr.length_m - leg.progress_m > 0.1:
+            return math.inf
+        end = tr.points[-1]
+        hx, hy = self.odom.h
+        rem = math.hypot(end[0] - hx, end[1] - hy)
+        return max(0.02, rem / self.profile.stopping_time_s)
 
     @staticmethod
     def _leg_path(leg: Leg) -> np.ndarray | None:
