@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-faults venv apt firmware lint bench clean
+.PHONY: run test test-faults test-trials venv apt firmware lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,9 @@ test: $(STAMP) apt firmware
 
 test-faults: $(STAMP) apt firmware
 	$(BIN)/python -m pytest -m faults tests/system
+
+test-trials: $(STAMP)
+	$(BIN)/python -m pytest -s -m trials tests/integration/test_sweep_quality.py
 
 bench: $(STAMP)
 	$(BIN)/swarm bench

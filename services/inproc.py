@@ -60,11 +60,7 @@ def run_mission(scenario: Scenario, *, seed: int = 0, db: str | Path | None = No
             if m.mines != known_map:
                 known_map = m.mines
                 for a in agents.values():
-                    for rec in m.mines:
-                        if rec.status != "rejected":
-                            a.on_known_mine(rec.x, rec.y)
-                        else:
-                            a.on_rejected_mine(rec.x, rec.y)
+                    a.on_map_mines(m.mines)
         for tel in sim.telemetries():
             a = agents[tel.robot]
             res = a.on_telemetry(tel)

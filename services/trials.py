@@ -9,6 +9,7 @@ can run on the same field as the baseline.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -28,9 +29,12 @@ class Trial:
     kind: str = "sweep"  # or "explore" (the thesis baseline on the same field)
     width_m: float | None = None
     height_m: float | None = None
+    scenario: str | None = None  # a scenario file instead of a random field (robots, mines, obstacles unused)
 
     @property
     def name(self) -> str:
+        if self.scenario:
+            return f"{self.scenario.rsplit('/', 1)[-1].removesuffix('.toml')}-seed{self.seed}"
         return f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
 
 
@@ -72,6 +76,12 @@ def scenario_text(t: Trial) -> str:
 def trial_scenario(t: Trial) -> Scenario:
     import tomllib
 
+    if t.scenario:
+        from shared.scenario import load_scenario
+
+        sc = load_scenario(t.scenario)
+        return sc if t.kind == sc.mission.kind else dataclasses.replace(
+            sc, mission=dataclasses.replace(sc.mission, kind=t.kind))
     return parse_scenario(tomllib.loads(scenario_text(t)), source=f"<trial {t.name}>")
 
 
@@ -84,7 +94,6 @@ def run_trial(t: Trial) -> dict:
     res = run_mission(sc, seed=t.seed)
     doc = score(sc, res.state, res.truth, res.map, wall_time_s=res.wall_time_s, completed=res.state.done)
     doc["mines_run_over_known"] = res.mines_run_over_known
-    doc["time_ratio"] = round(doc["sim_time_s"] / doc["lower_bound_s"], 3) if doc["lower_bound_s"] else None
     doc["trial"] = {"seed": t.seed, "robots": t.robots, "mines": t.mines, "obstacles": t.obstacles,
                     "kind": t.kind}
     doc["free_area_m2"] = round(sc.resolved().free_area_m2(), 4)

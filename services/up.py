@@ -168,6 +168,7 @@ def score(scenario: Scenario, state: MissionState | None, truth: SimTruth | None
         "wall_time_s": round(wall_time_s, 3),
         "coverage": round(state.coverage, 4) if state else 0.0,
         "lower_bound_s": round(lower_bound, 3),
+        "time_ratio": round(truth.stamp_s / lower_bound, 3) if truth and lower_bound > 0 else None,
         "mines_true": len(true_mines),
         "mines_found": found,
         "false_alarms": false_alarms,

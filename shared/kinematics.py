@@ -59,6 +59,8 @@ class RobotProfile:
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
     package_spacing_m: float = 0.3  # the coordinator keeps a robot's next package this far from others' work
+    park_clearance_m: float = 0.35  # an idle robot parks this far from the work left and the other robots
+    stuck_timeout_s: float = 20.0  # a leg that has not moved the robot for this long is given up
     retreat_max_m: float = 0.12  # how far a robot giving way reverses out of the way of one with right of way
     align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn
     battery_full_v: float = 12.6

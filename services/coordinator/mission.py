@@ -374,7 +374,7 @@ class Mission:
             self._new_task(rs, kind="home", goal=spot)
 
     def _parking_spot(self, rs: RobotState) -> tuple[float, float] | None:
-        """The nearest place at least `package_spacing_m` from every piece of work left (open and assigned
+        """The nearest place at least `park_clearance_m` from every piece of work left (open and assigned
         packages, candidates to confirm) and from the other robots and their parking spots; the farthest
         such place when none is that far. Candidates on a 0.1 m lattice with the body clear of known
         obstacles and the border."""
@@ -402,7 +402,7 @@ class Mission:
         for qx, qy in pts:
             d = np.minimum(d, np.hypot(px - qx, py - qy))
         here = np.hypot(px - rs.xy[0], py - rs.xy[1])
-        keep = self.keep_m
+        keep = max(2 * self.keep_m, self.profile.park_clearance_m)  # idle robots stand well clear
         far = d >= keep
         i = int(np.argmin(np.where(far, here, np.inf))) if far.any() else int(np.argmax(d))
         # standing where it is will do if that is as far from the work as the spot found

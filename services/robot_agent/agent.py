@@ -163,6 +163,11 @@ class AgentCore:
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.known_shapes = scenario.resolved().known_obstacles
         self.wait_ticks = 0
+        self._last_u = 0.0
+        self._prog_ref: tuple[float, float, float] | None = None
+        self._noprog_s = 0.0
+        self._stall_ticks = 0
+        self._stall_xy: tuple[float, float] | None = None
         self.retreat_m = 0.0  # reversed so far to give way, in this wait
         self.lanes_done = 0
         self.lanes_skipped = 0
@@ -194,6 +199,17 @@ class AgentCore:
         if all(math.hypot(x - mx, y - my) > 0.02 for mx, my in self.mines):
             self.mines.append((x, y))
             self.grid.add_disc(x, y, self.profile.keepout_radius_m)
+
+    def on_map_mines(self, records) -> None:
+        """The fleet's mine map (MineRecord-like: x, y, status): keep out of every candidate and confirmed
+        mine; lift the keep-outs of rejected ones, unless a live candidate lies there too (a rejected
+        duplicate must not uncover the real mine beside it). Rejections first, so nothing live is lifted."""
+        live = [(r.x, r.y) for r in records if r.status != "rejected"]
+        for r in records:
+            if r.status == "rejected" and all(math.hypot(r.x - x, r.y - y) > 0.03 for x, y in live):
+                self.on_rejected_mine(r.x, r.y)
+        for x, y in live:
+            self.on_known_mine(x, y)
 
     def on_rejected_mine(self, x: float, y: float) -> None:
         """The fleet's second look found nothing there: lift that keep-out (the grid is rebuilt without it)."""
@@ -549,6 +565,11 @@ class AgentCore:
             return ok
         if leg.track is None:  # not started yet: it is checked (and detoured) when it starts
             return True
+        if leg.kind == "scan":
+            # a look is a straight half pass at a candidate whose keep-out is lifted: never a detour round
+            # something with that keep-out down; the look is given up (and the keep-out restored)
+            events.append("the look is blocked: given up")
+            return False
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
         pts = np.column_stack(_locate_many(tr, s)[:2])
@@ -577,7 +598,7 @@ class AgentCore:
             events.append(f"lane {leg.lane}: no detour around the blocked part, skipped")
             self.lanes_skipped += 1
             return False
-        rest = Leg("lane", leg.target, path=remainder if len(remainder) > 1 else np.vstack([remainder, remainder]),
+        rest = Leg(leg.kind, leg.target, path=remainder if len(remainder) > 1 else np.vstack([remainder, remainder]),
                    speed_mps=leg.speed_mps, lane=leg.lane, replans=leg.replans)
         self.legs.popleft()
         self.legs.appendleft(rest)
@@ -611,6 +632,47 @@ class AgentCore:
             detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
             changed = True
         return changed
+
+    def _watch_progress(self, dt: float, events: list[str]) -> None:
+        """A leg that has not moved the robot for `stuck_timeout_s` (boxed in by robots, keep-outs and
+        obstacles, whatever the reason) is given up, so the task ends and the coordinator hands the ground it
+        did not sweep to whoever can reach it."""
+        o = self.odom
+        ref = self._prog_ref
+        if ref is None or math.hypot(o.x - ref[0], o.y - ref[1]) > 0.01 or abs(wrap_angle(o.phi - ref[2])) > 0.3:
+            self._prog_ref = (o.x, o.y, o.phi)
+            self._noprog_s = 0.0
+            return
+        self._noprog_s += dt
+        if self._noprog_s < self.profile.stuck_timeout_s or not self.legs:
+            return
+        self._noprog_s = 0.0
+        leg = self.legs[0]
+        events.append(f"no progress for {self.profile.stuck_timeout_s:.0f} s: giving up the leg to "
+                      f"({leg.target[0]:.3f}, {leg.target[1]:.3f})")
+        if leg.kind == "lane":
+            self.lanes_skipped += 1
+        self._drop_leg(events)
+
+    def _stall(self, detections: list[NewDetection], events: list[str]) -> None:
+        """Driven forward but not moving (the encoders say so): something the ultrasonic cones missed is
+        against the body. Map it where the body's front is and report it, so the leg is replanned round it."""
+        o = self.odom
+        moved = self._stall_xy is None or math.hypot(o.x - self._stall_xy[0], o.y - self._stall_xy[1]) > 0.002
+        if self._last_u <= 0.02 or moved:
+            self._stall_ticks = 0
+            self._stall_xy = (o.x, o.y)
+            return
+        self._stall_ticks += 1
+        if self._stall_ticks < 8:
+            return
+        self._stall_ticks = 0
+        p = self.profile
+        d = p.body_radius_m + p.obstacle_sample_radius_m
+        ox, oy = o.x + d * math.cos(o.phi), o.y + d * math.sin(o.phi)
+        self.grid.add_disc(ox, oy, p.obstacle_sample_radius_m)
+        detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
+        events.append(f"stalled against something unseen at ({ox:.3f}, {oy:.3f}): mapped as an obstacle")
 
     def _metal(self, tel: Telemetry, detections: list[NewDetection], events: list[str]) -> bool:
         """A rising edge of the detector: report the mine and back off. True when it happened."""
@@ -749,6 +811,7 @@ class AgentCore:
                     new_path = self._leg_path(self.legs[0])
             else:
                 self._ranges(tel, detections)
+                self._stall(detections, events)
                 if self.grid.version != self.checked_version and self.legs and self._blocked_ahead(self.legs[0]):
                     events.append("obstacle on the path: replanning")
                     if not self._detour(self.legs[0], events):
@@ -791,6 +854,9 @@ class AgentCore:
                     self.retreat_m = 0.0
         else:
             self.metal_prev = tel.metal
+        if moving:
+            self._watch_progress(dt, events)
+        self._last_u = float(u)
         cmd = Command(robot=self.robot, tick=tel.tick, u_mps=float(u), w_radps=float(w))
         o = self.odom
         pose = Pose(robot=self.robot, tick=tel.tick, stamp_s=tel.stamp_s, x=o.x, y=o.y, phi=o.phi,
@@ -842,7 +908,7 @@ class AgentCore:
                 self.task_state = "failed"
                 self.state = "failed"
                 events.append(f"goal {self.task.goal if self.task else None} not reached: no way there")
-            elif self.task is not None and self.task.kind in ("navigate", "explore"):
+            elif self.task is not None and self.task.kind in ("navigate", "explore", "home"):
                 self.goals_reached += 1
                 events.append(f"goal {self.task.goal} reached")
             else:

@@ -77,11 +77,7 @@ class AgentService:
 
     def _on_map(self, msg: MapUpdate, key: str) -> None:
         with self.lock:
-            for m in msg.mines:
-                if m.status != "rejected":
-                    self.core.on_known_mine(m.x, m.y)
-                else:
-                    self.core.on_rejected_mine(m.x, m.y)
+            self.core.on_map_mines(msg.mines)
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def _on_telemetry(self, tel: Telemetry) -> None:

@@ -294,7 +294,8 @@ class SimCore:
                 if hit.any():
                     # only a move that cuts deeper is blocked: a body placed overlapping can still back out
                     old_gap = self.world_model.clearance(x[rows], y[rows], radius[rows])[:, cols]
-                    hit &= gap < old_gap
+                    # (a turn on the spot moves the centre by slip-sized noise only: not "deeper")
+                    hit &= gap < old_gap - 1e-5
                 if hit.any():
                     blocked = np.zeros(n, dtype=bool)
                     blocked[rows] = hit.any(axis=1)
@@ -366,7 +367,7 @@ class SimCore:
             cy = np.where(sub_blocked, sy, sny)
             dist = np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :])
             # overlapping and closer than before (robots placed overlapping can still part)
-            touching = (dist < limit) & (dist < before) & ~(sub_blocked[:, None] & sub_blocked[None, :])
+            touching = (dist < limit) & (dist < before - 1e-5) & ~(sub_blocked[:, None] & sub_blocked[None, :])
             if not touching.any():
                 break
             for a, b in zip(*np.nonzero(np.triu(touching, 1)), strict=True):
