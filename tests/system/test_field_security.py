@@ -423,6 +423,9 @@ class _Side:
             d.undeclare()
 
 
+LATE_S = 2.0
+
+
 def _exercise(a: zenoh.Session, b: zenoh.Session, prefix: str) -> dict:
     """Every kind from a to b (and back) under `prefix`; what went through.
 
@@ -446,6 +449,11 @@ def _exercise(a: zenoh.Session, b: zenoh.Session, prefix: str) -> dict:
         a.delete(f"{prefix}/data")
         a.put("acl/open/data", b"marker")
         assert ctl.data.wait_for(lambda it: len(it) > n + (prefix == "acl/open") * 2, ARRIVE_S)
+        if ctl is not side:
+            # under load the router has been seen to match b's subscriber under `prefix` after the control one:
+            # a bounded wait for the put and the delete (it returns as soon as both are there; a denied kind
+            # costs the whole bound)
+            side.data.wait_for(lambda it: len(it) >= 2, LATE_S)
         replies = [r for r in a.get(f"{prefix}/q", timeout=1.0) if r.ok]
         tokens.append(a.liveliness().declare_token(f"{prefix}/alive/a"))
         if ctl is not side:
