@@ -122,11 +122,11 @@ class Allocator:
         pk = [self.packages[k] for k in ids]
         cost = self.cost_fn(np.array([xy], dtype=float), pk)[0]
         if len(avoid) and keep_m > 0:
-            near = keep_m - np.array([[_box_gap(package_box(p), b) for b in avoid] for p in pk]).min(axis=1)
+            near = keep_m - np.array([[box_gap(package_box(p), b) for b in avoid] for p in pk]).min(axis=1)
             scale = float(np.abs(cost).max()) + 1.0
             cost = cost + scale * np.clip(near / keep_m, 0.0, None)
         if len(exclude) and keep_m > 0:
-            gap = np.array([[_box_gap(package_box(p), b) for b in exclude] for p in pk]).min(axis=1)
+            gap = np.array([[box_gap(package_box(p), b) for b in exclude] for p in pk]).min(axis=1)
             cost = np.where(gap < keep_m, np.inf, cost)
         k = cheapest(cost)
         if k is None:
@@ -160,7 +160,7 @@ def package_box(p: WorkPackage) -> tuple[float, float, float, float]:
     return (min(xs), min(ys), max(xs), max(ys))
 
 
-def _box_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+def box_gap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
     """Distance between two axis-aligned boxes (0 when they overlap)."""
     dx = max(a[0] - b[2], b[0] - a[2], 0.0)
     dy = max(a[1] - b[3], b[1] - a[3], 0.0)

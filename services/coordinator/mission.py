@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.coordinator.allocation import Allocator, package_box
+from services.coordinator.allocation import Allocator, box_gap, package_box
 from services.coordinator.coverage import CoverageGrid
 from services.coordinator.fusion import DetectorModel, MineMap
 from services.coordinator.lanes import Lane, LaneParams, LanePlanner, WorkPackage, confirm_lane
@@ -66,10 +66,6 @@ class Outbox:
     acks: list[DetectionAck] = field(default_factory=list)
     events: list[Event] = field(default_factory=list)
     map: MapUpdate | None = None
-
-
-def _point_box_gap(x: float, y: float, b: tuple[float, float, float, float]) -> float:
-    return math.hypot(max(b[0] - x, x - b[2], 0.0), max(b[1] - y, y - b[3], 0.0))
 
 
 def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
@@ -394,6 +390,8 @@ class Mission:
                 pts.append(r.xy)
                 if r.park_goal is not None and r.parked:
                     pts.append(r.park_goal)
+        # the robot's own place last: one distance computation for the candidates and for staying put
+        px, py = np.append(px, rs.xy[0]), np.append(py, rs.xy[1])
         d = np.full(len(px), np.inf)
         for bx0, by0, bx1, by1 in boxes:
             dx = np.maximum(np.maximum(bx0 - px, px - bx1), 0.0)
@@ -401,14 +399,12 @@ class Mission:
             d = np.minimum(d, np.hypot(dx, dy))
         for qx, qy in pts:
             d = np.minimum(d, np.hypot(px - qx, py - qy))
+        mine, d, px, py = d[-1], d[:-1], px[:-1], py[:-1]
         here = np.hypot(px - rs.xy[0], py - rs.xy[1])
         keep = max(2 * self.keep_m, self.profile.park_clearance_m)  # idle robots stand well clear
         far = d >= keep
         i = int(np.argmin(np.where(far, here, np.inf))) if far.any() else int(np.argmax(d))
         # standing where it is will do if that is as far from the work as the spot found
-        mine = min([math.hypot(rs.xy[0] - qx, rs.xy[1] - qy) for qx, qy in pts] or [math.inf])
-        for bx0, by0, bx1, by1 in boxes:
-            mine = min(mine, math.hypot(max(bx0 - rs.xy[0], rs.xy[0] - bx1, 0.0), max(by0 - rs.xy[1], rs.xy[1] - by1, 0.0)))
         if mine >= min(keep, float(d[i])):
             return None
         return (float(px[i]), float(py[i]))
@@ -440,7 +436,7 @@ class Mission:
         for c in self.map.needs_look():
             if c.mine_id in busy or self.looks.get(c.mine_id, 0) >= MAX_LOOKS_PER_CANDIDATE:
                 continue
-            if any(_point_box_gap(c.x, c.y, b) < self.keep_m for b in others):
+            if any(box_gap((c.x, c.y, c.x, c.y), b) < self.keep_m for b in others):
                 continue  # beside another robot's work: later, or by that robot
             looked = {r for r, _ in c.looks}
             score = (rs.robot in looked, math.hypot(c.x - rs.xy[0], c.y - rs.xy[1]))
