@@ -30,8 +30,11 @@ class InprocResult:
 
 
 def run_mission(scenario: Scenario, *, seed: int = 0, db: str | Path | None = None, max_ticks: int | None = None,
-                on_tick=None) -> InprocResult:
-    """Run to the end (mission done or the time limit); `on_tick(tick, sim, agents, mission)` may intervene."""
+                on_tick=None, kill: dict[str, int] | None = None) -> InprocResult:
+    """Run to the end (mission done or the time limit); `on_tick(tick, sim, agents, mission)` may intervene.
+
+    `kill` {robot: tick}: that robot's agent dies at that tick, as a kill -9 would leave it: no more commands (its
+    robot's watchdog stops it where it is), no more poses, and the coordinator told it is gone."""
     t0 = time.monotonic()
     sc = scenario.resolved()
     sim = SimCore(sc, seed=seed)
@@ -47,13 +50,20 @@ def run_mission(scenario: Scenario, *, seed: int = 0, db: str | Path | None = No
     limit = max_ticks if max_ticks is not None else int(sc.mission.time_limit_s / ts)
     known_map = None
     run_over_known = 0
+    dead: set[str] = set()
     for tick in range(limit):
         now = tick * ts
+        for rid, at in (kill or {}).items():
+            if at == tick and rid not in dead:
+                dead.add(rid)
+                mission.on_alive(rid, False)
         for task in mission.tick(now):
-            agents[task.robot].on_task(task)
+            if task.robot not in dead:
+                agents[task.robot].on_task(task)
         out = mission.drain()
         for task in out.tasks:
-            agents[task.robot].on_task(task)
+            if task.robot not in dead:
+                agents[task.robot].on_task(task)
         events += [e.text for e in out.events]
         if tick % 5 == 0:
             m = mission.map_update()
@@ -62,6 +72,8 @@ def run_mission(scenario: Scenario, *, seed: int = 0, db: str | Path | None = No
                 for a in agents.values():
                     a.on_map_mines(m.mines)
         for tel in sim.telemetries():
+            if tel.robot in dead:
+                continue
             a = agents[tel.robot]
             res = a.on_telemetry(tel)
             sim.set_command(tel.robot, res.command.u_mps, res.command.w_radps)

@@ -60,6 +60,7 @@ class RobotProfile:
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
     package_spacing_m: float = 0.3  # the coordinator keeps a robot's next package this far from others' work
     park_clearance_m: float = 0.35  # an idle robot parks this far from the work left and the other robots
+    silent_robot_s: float = 2.0  # another robot's pose this old: planned round where it was last seen
     stuck_timeout_s: float = 20.0  # a leg that has not moved the robot for this long is given up
     retreat_max_m: float = 0.12  # how far a robot giving way reverses out of the way of one with right of way
     align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn
@@ -69,6 +70,7 @@ class RobotProfile:
     # simulator (services/sim): what the firmware and the world do between two control ticks
     pid_period_s: float = 0.01  # wheel PID sample time, divides control_period_s (see services/sim/physics.py)
     sim_substeps: int = 10  # motor and body integration steps per control period
+    command_watchdog_s: float = 0.3  # the firmware's watchdog (firmware/src/config.h): no command for this long stops the motors
     battery_idle_current_a: float = 0.25  # controller, sensors and radio
     motor_current_a: float = 1.0  # one motor's current at full PWM
     battery_resistance_ohm: float = 0.1  # internal resistance: the voltage sags under load

@@ -102,6 +102,7 @@ class Mission:
         self.gap_rounds = 0
         self.phase = "work"
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
+        self._lost_bodies: dict[str, tuple[float, float, float]] = {}  # robots gone mid-sweep, where they stand
         self.report: dict = {}
         snap = store.load()
         if snap.empty:
@@ -137,6 +138,7 @@ class Mission:
         self.phase = meta.get("phase", "work")
         self.looks = {int(k): v for k, v in meta.get("looks", {}).items()}
         reach = self.lanes.reachable_mask() if self.kind == "sweep" else self._free_mask()
+        self._lost_bodies = {k: tuple(v) for k, v in meta.get("lost_bodies", {}).items()}
         for ob in meta.get("obstacles", []):
             self._obstacle_circles.append(tuple(ob))
             self.lanes = self.lanes.with_obstacle(Circle(ob[0], ob[1], ob[2], known=True))
@@ -183,6 +185,7 @@ class Mission:
             self.store.put_meta("looks", {str(k): v for k, v in self.looks.items()})
             self.store.put_meta("done", self.done)
             self.store.put_meta("obstacles", [list(c) for c in self._obstacle_circles])
+            self.store.put_meta("lost_bodies", {k: list(v) for k, v in self._lost_bodies.items()})
 
     # -- events -----------------------------------------------------------------------------------------------
     def on_alive(self, robot: str, up: bool) -> None:
@@ -195,6 +198,7 @@ class Mission:
         rs.alive = up
         if up:
             self._event("robot_joined", f"robot {robot} is alive", robot)
+            self._body_back(robot)
             rs.acked = False  # a (re)started agent gets its task again
             self._give_work(rs)
         else:
@@ -207,6 +211,7 @@ class Mission:
                 rs.task = None
             rs.confirm_id = None
             self.cov.forget(robot)
+            self._lost_body(rs)
             self._assign_idle()
 
     def on_status(self, st: Status) -> None:
@@ -284,17 +289,47 @@ class Mission:
         if not changed or self.kind != "sweep":
             return
         for shape in changed:
-            self._obstacle_circles.append((shape.x, shape.y, shape.radius))
-            self.lanes = self.lanes.with_obstacle(shape)
-            for pid in self.alloc.open_ids():
-                pkg = self.alloc.packages[pid]
-                new_lanes = self.lanes.split(list(pkg.lanes), shape)
-                if tuple(new_lanes) != pkg.lanes:
-                    nid = self.alloc.next_id()
-                    new = [WorkPackage(nid, tuple(new_lanes))] if new_lanes else []
-                    self.alloc.replace(pid, new)
-                    self.store.set_package(pid, "dropped", None)
-                    self._save_packages(new)
+            self._add_obstacle(shape)
+        self.cov.set_free(self.lanes.reachable_mask())
+
+    def _add_obstacle(self, shape: Circle) -> None:
+        """An obstacle found during the sweep: the lanes it cuts split (open packages replaced)."""
+        self._obstacle_circles.append((shape.x, shape.y, shape.radius))
+        self.lanes = self.lanes.with_obstacle(shape)
+        for pid in self.alloc.open_ids():
+            pkg = self.alloc.packages[pid]
+            new_lanes = self.lanes.split(list(pkg.lanes), shape)
+            if tuple(new_lanes) != pkg.lanes:
+                nid = self.alloc.next_id()
+                new = [WorkPackage(nid, tuple(new_lanes))] if new_lanes else []
+                self.alloc.replace(pid, new)
+                self.store.set_package(pid, "dropped", None)
+                self._save_packages(new)
+
+    def _lost_body(self, rs: RobotState) -> None:
+        """A robot gone mid-sweep stays where it was last seen (its watchdog stops it): its body is an
+        obstacle to the others' lanes, and the ground under it is not counted until it moves again."""
+        if self.kind != "sweep" or rs.robot in self._lost_bodies:
+            return
+        # sized so a lane's centre keeps the agents' robot distance (2 body radii + 0.03, and a little more)
+        radius = max(self.profile.body_radius_m, 2 * self.profile.body_radius_m + 0.04 - self.lanes.params.clearance_m)
+        body = (float(rs.xy[0]), float(rs.xy[1]), float(radius))
+        self._lost_bodies[rs.robot] = body
+        self._add_obstacle(Circle(*body, known=True))
+        self.cov.set_free(self.lanes.reachable_mask())
+        self._event("robot_obstacle", f"robot {rs.robot} stands at ({body[0]:.3f}, {body[1]:.3f}): the others "
+                    "plan round it and the ground under it is not counted", rs.robot)
+
+    def _body_back(self, robot: str) -> None:
+        """A lost robot is back: its old place is free ground again (its split lanes stay split; what is left
+        unswept there becomes gap work)."""
+        body = self._lost_bodies.pop(robot, None)
+        if body is None:
+            return
+        self._obstacle_circles = [c for c in self._obstacle_circles if tuple(c) != body]
+        old = self.lanes
+        kept = [o for o in old.obstacles if not (isinstance(o, Circle) and (o.x, o.y, o.radius) == body)]
+        self.lanes = LanePlanner(old.bounds, old.cell_m, kept, old.params, old.axis)
         self.cov.set_free(self.lanes.reachable_mask())
 
     # -- work -------------------------------------------------------------------------------------------------

@@ -17,7 +17,8 @@ from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.coordinator")
 TICK_S = 0.2  # wall seconds between housekeeping rounds (re-sends, map publication)
-CHECKPOINT_S = 2.0
+CHECKPOINT_S = 2.0  # save coverage and the map at least this often, in wall seconds and in mission seconds (a
+# lockstep simulation runs many mission seconds per wall second: a crash must not lose more than this of work)
 
 
 class CoordinatorService:
@@ -108,17 +109,19 @@ class CoordinatorService:
 
     def run(self) -> int:
         last_ck = time.monotonic()
+        last_ck_stamp = self.mission.stamp_s
         while not self.stop.wait(TICK_S):
             now = time.monotonic()
             with self.lock:
                 resend = self.mission.tick(now)
                 done = self.mission.done
+                stamp = self.mission.stamp_s
             self._publish_map()
             self._flush(resend)
-            if now - last_ck > CHECKPOINT_S or done:
+            if now - last_ck > CHECKPOINT_S or stamp - last_ck_stamp >= CHECKPOINT_S or done:
                 with self.lock:
                     self.mission.checkpoint()
-                last_ck = now
+                last_ck, last_ck_stamp = now, stamp
         with self.lock:
             self.mission.checkpoint()
         return 0

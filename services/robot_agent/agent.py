@@ -161,6 +161,9 @@ class AgentCore:
         # may go at full speed (SPEC section 5)
         self.swept = np.zeros(self.grid.occupied.shape, dtype=bool)
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
+        # robots silent for silent_robot_s (agent dead, link cut): planned round where last seen, since a stopped
+        # robot's body stays in the field (its watchdog stops it); lifted when its poses come again
+        self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
         self.wait_ticks = 0
         self._last_u = 0.0
@@ -190,6 +193,43 @@ class AgentCore:
             self.others_moved[robot] = stamp_s
         self.others[robot] = (x, y, phi, stamp_s)
 
+    def _track_silent(self, events: list[str]) -> None:
+        """A robot whose pose has not come for silent_robot_s becomes an obstacle of the planning grid where it
+        was last seen (where it stood at the start if it never reported); it stops being one when it reports."""
+        wait = self.profile.silent_robot_s
+        if self.stamp_s < wait:
+            return
+        back = []
+        for rid, (x, y, _phi, st) in self.others.items():
+            quiet = self.stamp_s - st > wait
+            if quiet and rid not in self.silent:
+                self.silent[rid] = (x, y)
+                self.grid.add_disc(x, y, self._robot_disc_m())
+                events.append(f"{rid} silent for {wait:.1f} s: planned round where it was last seen")
+            elif not quiet and rid in self.silent:
+                back.append(rid)
+        if back:
+            gone = [self.silent.pop(rid) for rid in back]
+            self._rebuild_grid_without(gone, self._robot_disc_m())
+            events.append(f"{', '.join(back)} reporting again: no longer an obstacle")
+
+    def _robot_disc_m(self) -> float:
+        """The disc that stands for another robot in the planning grid: with the grid's inflation, a planned
+        centre keeps the safety filter's robot distance (2 body radii + 0.03) and a little more."""
+        return max(self.grid.cell_m, 2 * self.profile.body_radius_m + 0.04 - self.grid.inflation_m)
+
+    def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float) -> None:
+        """The planning grid without the discs of this radius at these points (a lifted keep-out, a robot back)."""
+        def lifted(s) -> bool:
+            return isinstance(s, Circle) and abs(s.radius - radius_m) < 1e-9 and any(
+                math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
+
+        kept = [s for s in self.grid.shapes if not lifted(s)]
+        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
+                                      border_m=self.grid.border_m)
+        g.version = self.grid.version + 1
+        self.grid = g
+
     def on_known_mine(self, x: float, y: float) -> None:
         """A mine the fleet knows (from the coordinator's map): keep out of it. The candidate a confirm task
         looks at is the exception while the look lasts: its half pass stops the body short of it by itself."""
@@ -217,13 +257,7 @@ class AgentCore:
         if len(keep) == len(self.mines):
             return
         self.mines = keep
-        r = self.profile.keepout_radius_m
-        kept = [s for s in self.grid.shapes
-                if not (isinstance(s, Circle) and abs(s.radius - r) < 1e-9 and math.hypot(s.x - x, s.y - y) <= 0.03)]
-        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
-                                      border_m=self.grid.border_m)
-        g.version = self.grid.version + 1
-        self.grid = g
+        self._rebuild_grid_without([(x, y)], self.profile.keepout_radius_m)
 
     # -- tasks ------------------------------------------------------------------------------------------------
     def on_task(self, task: Task) -> bool:
@@ -424,7 +458,7 @@ class AgentCore:
         slack = min(2.0 * o.sigma_m, 0.004)  # below the planning inflation, or planned paths would stall
         need = self.profile.body_radius_m + self.profile.safety_margin_m + slack
         here = self._contact_distance(o.x, o.y)
-        robots = [(rx, ry) for rx, ry, _p, st in self.others.values() if self.stamp_s - st <= 2.0]
+        robots = [(rx, ry) for rx, ry, _p, _st in self.others.values()]  # a silent robot's body is still there
         need_r = 2 * self.profile.body_radius_m + 0.03 + slack
         here_r = min((math.hypot(rx - o.x, ry - o.y) for rx, ry in robots), default=math.inf)
         x, y, phi = o.x, o.y, o.phi
@@ -760,9 +794,7 @@ class AgentCore:
         saved = self.grid
         tmp = self.grid.copy()
         o = self.odom
-        # the centre must keep the safety filter's robot distance (2 body radii + 0.03) and a little more;
-        # the grid already inflates every disc by the body radius and the planning margin
-        r = max(self.grid.cell_m, 2 * self.profile.body_radius_m + 0.04 - tmp.inflation_m)
+        r = self._robot_disc_m()
         for x, y, _phi, stamp in self.others.values():
             if self.stamp_s - stamp <= 2.0 and math.hypot(x - o.x, y - o.y) < 2 * self.profile.robot_clearance_m:
                 tmp.add_disc(x, y, r)
@@ -788,6 +820,7 @@ class AgentCore:
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
         self._mark_swept()
         events: list[str] = []
+        self._track_silent(events)
         detections: list[NewDetection] = []
         new_path: np.ndarray | None = None
         u = w = gain = ex = ey = 0.0

@@ -77,6 +77,11 @@ class SimCore:
 
         self.pose = np.array([r.start for r in scenario.robots], dtype=float).reshape(n, 3)
         self.cmd = np.zeros((n, 2))
+        # the firmware's command watchdog: a robot whose agent stops answering (dead, cut off) stops after
+        # command_watchdog_s of simulated time, as the real one does, and reports it in its telemetry
+        self._watchdog_s = col("command_watchdog_s")
+        self._cmd_age_s = np.zeros(n)
+        self._tripped = np.zeros(n, dtype=bool)
         self.drive = Drive(self.params)
         self.body_radius_m = col("body_radius_m")
         self.detector_offset_m = col("detector_offset_m")
@@ -179,6 +184,8 @@ class SimCore:
             u, w = u * k, w * k
             self.clamped_commands += 1
         self.cmd[i] = (u, w)
+        self._cmd_age_s[i] = 0.0
+        self._tripped[i] = False
         return True
 
     def set_wheel_override(self, robot: str, wl_radps: float | None, wr_radps: float | None) -> None:
@@ -220,6 +227,11 @@ class SimCore:
         n = self.n
         p = self.params
         self._telemetry_cache.clear()
+        trip = (self._cmd_age_s >= self._watchdog_s - 1e-9) & ~self.drive.override & ~self._tripped
+        if trip.any():
+            self.cmd[trip] = 0.0
+            self._tripped |= trip
+        self._cmd_age_s += self.ts
         u, w = self.cmd[:, 0], self.cmd[:, 1]
         half = p.wheel_separation_m * w / 2.0
         self.drive.set_wheel_setpoints((u - half) / p.wheel_radius_m, (u + half) / p.wheel_radius_m)
@@ -488,7 +500,7 @@ class SimCore:
             metal=bool(self._metal[i]),
             metal_level=float(self._level[i]),
             battery_v=float(self._battery[i]),
-            watchdog_tripped=False,
+            watchdog_tripped=bool(self._tripped[i]),
             rejected_lines=0,
             collided=bool(self._collided[i]),
         )

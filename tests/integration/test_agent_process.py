@@ -21,6 +21,7 @@ from shared import robot_protocol as rp
 from shared.bus import Bus
 from shared.kinematics import RobotProfile, limit_wheels, wheels_from_uw
 from shared.messages import Detection, MissionState, Pose, Status, Task
+from tests.recorder import Recorder
 
 SERIAL_SCENARIO = """
 name = "serial-small"
@@ -151,34 +152,6 @@ class FakeRobot:
         self._thread.join(timeout=2.0)
         os.close(self.master)
         os.close(self.slave)
-
-
-class Recorder:
-    """Every message of one type on a key, with its arrival time, and a wait on a condition over them."""
-
-    def __init__(self, bus: Bus, key: str, cls):
-        self.items: list[tuple[float, object]] = []
-        self.cond = threading.Condition()
-        bus.subscribe(key, cls, self._on)
-
-    def _on(self, msg, key: str) -> None:
-        with self.cond:
-            self.items.append((time.monotonic(), msg))
-            self.cond.notify_all()
-
-    def wait(self, predicate, timeout_s: float, what: str):
-        """The first (time, message) that satisfies predicate(message), waiting up to timeout_s."""
-        with self.cond:
-            found: list = []
-
-            def check() -> bool:
-                found[:] = [(t, m) for t, m in self.items if predicate(m)][:1]
-                return bool(found)
-
-            if not self.cond.wait_for(check, timeout=timeout_s):
-                last = self.items[-1][1] if self.items else None
-                raise AssertionError(f"{what}: not within {timeout_s} s; last: {last}")
-            return found[0]
 
 
 @pytest.fixture

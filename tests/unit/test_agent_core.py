@@ -574,3 +574,40 @@ def test_link_lost_is_reported_and_cleared_by_the_next_tick():
     assert a.status().state == "link_lost" and not a.status().link_ok
     res = a.on_telemetry(Telemetry(robot=r.id, tick=2, stamp_s=0.2, wheel_l_radps=0.0, wheel_r_radps=0.0))
     assert res.status_changed and a.status().link_ok and a.status().state == "moving"
+
+
+def test_a_silent_robot_is_planned_round_where_it_was_last_seen_until_it_reports_again():
+    """A neighbour whose agent died stands where its watchdog stopped it: after silent_robot_s without its pose
+    it is an obstacle of the planning grid (and of the safety filter); its next pose lifts that."""
+    sc = scenario("""
+name = "silent"
+[field]
+width = 1.5
+height = 1.0
+[[robots]]
+id = "r1"
+start = [0.2, 0.2, 0.0]
+[[robots]]
+id = "r2"
+start = [1.0, 0.6, 0.0]
+[mission]
+kind = "sweep"
+""")
+    sim = SimCore(sc, seed=1)
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    wait = a.profile.silent_robot_s
+    a.on_other_pose("r2", 1.0, 0.6, 0.0, 0.0)
+    events: list[str] = []
+    while sim.time_s <= wait + 0.25:
+        events += a.on_telemetry(sim.telemetry("r1")).events
+        sim.step()
+        if sim.time_s < wait:
+            assert not a.grid.is_blocked(1.0, 0.6), "planned round before it was silent for long"
+    assert "r2" in a.silent and a.grid.is_blocked(1.0, 0.6)
+    assert any("r2 silent" in e for e in events)
+    # its safety distance holds even though the pose is old: driving at it is stopped
+    a.odom.x, a.odom.y, a.odom.phi = 1.0 - 0.14, 0.6, 0.0
+    assert a._safety_filter(0.1, 0.0)[2]
+    a.on_other_pose("r2", 1.0, 0.6, 0.0, sim.time_s)
+    a.on_telemetry(sim.telemetry("r1"))
+    assert "r2" not in a.silent and not a.grid.is_blocked(1.0, 0.6)

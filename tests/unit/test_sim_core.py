@@ -347,3 +347,26 @@ def test_bench_reports_in_the_spec_format():
     assert (
         target["target"] == 5000.0 and target["unit"] == "robot-ticks/s" and isinstance(target["met"], bool)
     )
+
+
+def test_a_robot_whose_commands_stop_is_stopped_by_its_watchdog_and_says_so():
+    """As the firmware does (config.h kWatchdogDefaultMs): the last command is kept for command_watchdog_s of
+    simulated time, then the motors stop and the telemetry reports the trip until a command comes again."""
+    sc = scenario([("a", (0.0, 0.0, 0.0), None), ("b", (0.0, 1.0, 0.0), None)])
+    core = SimCore(sc)
+    p = core.profiles[0]
+    run(core, 20, {"a": (0.1, 0.0), "b": (0.1, 0.0)})
+    kept = round(p.command_watchdog_s / core.ts)
+    xs = []
+    for _ in range(kept + 15):  # a goes silent, b keeps answering
+        core.set_command("b", 0.1, 0.0)
+        core.step()
+        xs.append(core.pose[0, 0])
+        assert not core.telemetry("b").watchdog_tripped
+    moves = np.diff(xs)
+    assert np.all(moves[: kept - 1] > 0.005), "the last command is kept until the watchdog's time"
+    assert abs(moves[-5:]).max() < 1e-6, "the motors stop once the watchdog trips"
+    assert core.telemetry("a").watchdog_tripped
+    assert core.pose[1, 0] > core.pose[0, 0] + 0.1
+    run(core, 10, {"a": (0.1, 0.0)})
+    assert not core.telemetry("a").watchdog_tripped and core.pose[0, 0] > xs[-1] + 0.02
