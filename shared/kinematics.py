@@ -101,6 +101,12 @@ class RobotProfile:
         return self.control_period_s + self.motor_dead_time_s + self.motor_time_constant_s
 
     @property
+    def robot_plan_gap_m(self) -> float:
+        """How far a planned centre keeps from another robot's: the safety filter's robot distance (2 body
+        radii + 0.03) and a little more. A disc standing for a robot is this minus the planner's inflation."""
+        return 2 * self.body_radius_m + 0.04
+
+    @property
     def swath_m(self) -> float:
         return 2.0 * self.detector_radius_m
 

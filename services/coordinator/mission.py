@@ -311,8 +311,8 @@ class Mission:
         obstacle to the others' lanes, and the ground under it is not counted until it moves again."""
         if self.kind != "sweep" or rs.robot in self._lost_bodies:
             return
-        # sized so a lane's centre keeps the agents' robot distance (2 body radii + 0.03, and a little more)
-        radius = max(self.profile.body_radius_m, 2 * self.profile.body_radius_m + 0.04 - self.lanes.params.clearance_m)
+        # sized so a lane's centre keeps the agents' distance from a robot
+        radius = max(self.profile.body_radius_m, self.profile.robot_plan_gap_m - self.lanes.params.clearance_m)
         body = (float(rs.xy[0]), float(rs.xy[1]), float(radius))
         self._lost_bodies[rs.robot] = body
         self._add_obstacle(Circle(*body, known=True))

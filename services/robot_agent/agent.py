@@ -216,7 +216,7 @@ class AgentCore:
     def _robot_disc_m(self) -> float:
         """The disc that stands for another robot in the planning grid: with the grid's inflation, a planned
         centre keeps the safety filter's robot distance (2 body radii + 0.03) and a little more."""
-        return max(self.grid.cell_m, 2 * self.profile.body_radius_m + 0.04 - self.grid.inflation_m)
+        return max(self.grid.cell_m, self.profile.robot_plan_gap_m - self.grid.inflation_m)
 
     def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float) -> None:
         """The planning grid without the discs of this radius at these points (a lifted keep-out, a robot back)."""

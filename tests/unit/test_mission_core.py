@@ -3,11 +3,11 @@ mid-sweep leaves its body in the field."""
 
 from __future__ import annotations
 
-import math
 import tomllib
 
 from services.coordinator.mission import Mission
 from services.coordinator.store import Store
+from shared.geometry import segment_point_distance
 from shared.messages import Pose
 from shared.scenario import parse_scenario
 
@@ -34,15 +34,8 @@ def _cell_free(m: Mission, x: float, y: float) -> bool:
 
 
 def _lanes_near(m: Mission, x: float, y: float, r: float) -> list:
-    out = []
-    for pid in m.alloc.open_ids():
-        for ln in m.alloc.packages[pid].lanes:
-            # distance from (x, y) to the lane's segment
-            dx, dy = ln.x1 - ln.x0, ln.y1 - ln.y0
-            t = max(0.0, min(1.0, ((x - ln.x0) * dx + (y - ln.y0) * dy) / max(dx * dx + dy * dy, 1e-12)))
-            if math.hypot(ln.x0 + t * dx - x, ln.y0 + t * dy - y) < r:
-                out.append(ln)
-    return out
+    return [ln for pid in m.alloc.open_ids() for ln in m.alloc.packages[pid].lanes
+            if segment_point_distance((ln.x0, ln.y0), (ln.x1, ln.y1), (x, y)) < r]
 
 
 def test_a_robot_lost_mid_sweep_is_an_obstacle_where_it_stands_until_it_comes_back(tmp_path):
