@@ -18,6 +18,7 @@ import numpy as np
 from shared.geometry import Circle, Polygon, Rect, Shape
 from shared.kinematics import RobotProfile, load_profile
 
+ALLOCATIONS = ("nearest", "regions")
 MISSION_KINDS = ("navigate", "explore", "sweep")
 PLANNERS = ("astar", "potential", "visibility")
 DEFAULT_SCENARIO = "thesis-arena"
@@ -95,6 +96,10 @@ class MissionSpec:
     lane_overlap: float = 0.005  # metres of overlap between neighbouring detector swaths
     time_limit_s: float = 1800.0  # simulated seconds before the mission is ended unfinished
     goal_tolerance_m: float = 0.02
+    # sweep: "nearest" (each robot the cheapest package away from the others' work) or "regions" (one region
+    # of consecutive packages per robot, the far end of the biggest rest for whoever runs out; see
+    # docs/architecture.md for what each does better)
+    allocation: str = "nearest"
 
 
 @dataclass(frozen=True)
@@ -450,6 +455,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
         lane_overlap=m.number("lane_overlap", 0.005, minimum=0.0),
         time_limit_s=m.number("time_limit_s", 1800.0, positive=True),
         goal_tolerance_m=m.number("goal_tolerance_m", 0.02, positive=True),
+        allocation=m.string("allocation", "nearest", ALLOCATIONS),
     )
     m.done()
     if mission.kind in ("navigate", "explore"):

@@ -52,14 +52,50 @@ def cheapest(cost_row: np.ndarray, available: np.ndarray | None = None) -> int |
     return int(np.argmin(c))
 
 
+def balanced_groups(packages: Sequence[WorkPackage], n: int) -> list[list[int]]:
+    """The packages, in their order, cut into `n` consecutive groups of about equal length (package ids)."""
+    if not packages or n <= 0:
+        return []
+    lengths = np.array([p.length_m for p in packages], dtype=float)
+    ends = np.cumsum(lengths)
+    # each group ends at the package whose cumulative length first passes its share
+    cuts = [int(np.searchsorted(ends, ends[-1] * k / n - 1e-9)) + 1 for k in range(1, n)]
+    out, lo = [], 0
+    for c in [*cuts, len(packages)]:
+        c = max(c, lo + 1) if lo < len(packages) else lo
+        out.append([p.package_id for p in packages[lo:c]])
+        lo = c
+    return [g for g in out if g]
+
+
 @dataclass
 class Allocator:
-    """Packages and their owners. States: open, assigned, done, dropped (replaced by split packages)."""
+    """Packages and their owners. States: open, assigned, done, dropped (replaced by split packages).
+
+    With `set_regions`, each robot owns a region: consecutive packages it takes in their order, so that robots
+    that all start at their regions' first packages stay a region apart as they go. A robot whose region has no
+    open package left takes the far end of the region with the most open work (the end its owner reaches
+    last), and works back toward it: no robot idles while work is open, and none starts next to another."""
 
     packages: dict[int, WorkPackage] = field(default_factory=dict)
     state: dict[int, str] = field(default_factory=dict)
     owner: dict[int, str] = field(default_factory=dict)
     cost_fn: CostFn = euclidean_cost
+    regions: list[list[int]] = field(default_factory=list)  # package ids, in the order they are swept
+    region_of_robot: dict[str, int] = field(default_factory=dict)
+
+    def set_regions(self, regions: Sequence[Sequence[int]], robots: dict[str, tuple[float, float]]) -> None:
+        """Regions of package ids; robots (id -> where they start) matched to them by travel cost to each
+        region's first package (linear_sum_assignment)."""
+        self.regions = [list(r) for r in regions if r]
+        ids = sorted(robots)
+        if not ids or not self.regions:
+            self.region_of_robot = {}
+            return
+        xy = np.array([robots[r] for r in ids], dtype=float)
+        firsts = [self.packages[g[0]] for g in self.regions]
+        got = assign_batch(self.cost_fn(xy, firsts))
+        self.region_of_robot = {ids[ri]: gi for ri, gi in got.items()}
 
     def add(self, packages: Sequence[WorkPackage]) -> None:
         for p in packages:
@@ -119,6 +155,10 @@ class Allocator:
         ids = self.open_ids()
         if not ids:
             return None
+        pid = self._region_next(robot, exclude, keep_m)
+        if pid is not None:
+            self._give(robot, pid)
+            return pid
         pk = [self.packages[k] for k in ids]
         cost = self.cost_fn(np.array([xy], dtype=float), pk)[0]
         if len(avoid) and keep_m > 0:
@@ -134,6 +174,36 @@ class Allocator:
         self._give(robot, ids[k])
         return ids[k]
 
+    def _region_next(self, robot: str, exclude: Sequence[tuple[float, float, float, float]],
+                     keep_m: float) -> int | None:
+        """The next open package of the robot's own region; else the far end of the region with the most open
+        work; None to fall back on the cheapest package (gap work, or every region's open end taken)."""
+        if not self.regions:
+            return None
+
+        def clear(pid: int) -> bool:
+            box = package_box(self.packages[pid])
+            return keep_m <= 0 or all(box_gap(box, b) >= keep_m for b in exclude)
+
+        def open_in(region: list[int]) -> list[int]:
+            return [k for k in region if self.state.get(k) == "open"]
+
+        own = self.region_of_robot.get(robot)
+        if own is not None:
+            for k in open_in(self.regions[own]):
+                if clear(k):
+                    return k
+                break  # its next one is beside someone else's work: take work elsewhere for now
+        others = sorted(
+            (g for g in range(len(self.regions)) if g != own and open_in(self.regions[g])),
+            key=lambda g: -sum(self.packages[k].length_m for k in open_in(self.regions[g])),
+        )
+        for g in others:
+            far = open_in(self.regions[g])[-1]
+            if clear(far):
+                return far
+        return None
+
     def on_lost(self, robot: str) -> list[int]:
         """A robot gone: its unfinished package goes back to the pool (returned ids)."""
         back = [k for k, r in self.owner.items() if r == robot and self.state[k] == "assigned"]
@@ -147,6 +217,10 @@ class Allocator:
         self.state[package_id] = "dropped"
         self.owner.pop(package_id, None)
         self.add(new)
+        for region in self.regions:  # the new packages take the old one's place in its region
+            if package_id in region:
+                k = region.index(package_id)
+                region[k : k + 1] = [p.package_id for p in new]
 
     def _give(self, robot: str, pid: int) -> None:
         self.state[pid] = "assigned"

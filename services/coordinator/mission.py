@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.coordinator.allocation import Allocator, box_gap, package_box
+from services.coordinator.allocation import Allocator, balanced_groups, box_gap, package_box
 from services.coordinator.coverage import CoverageGrid
 from services.coordinator.fusion import DetectorModel, MineMap
 from services.coordinator.lanes import Lane, LaneParams, LanePlanner, WorkPackage, confirm_lane
@@ -111,6 +111,11 @@ class Mission:
             if self.kind == "sweep":
                 plan = self.lanes.plan(len(sc.robots), packages_per_robot=4)
                 self.alloc.add(plan.packages)
+                if sc.mission.allocation == "regions":
+                    self.alloc.set_regions(balanced_groups(plan.packages, len(sc.robots)),
+                                           {r.id: (r.start[0], r.start[1]) for r in sc.robots})
+                store.put_meta("regions", self.alloc.regions)
+                store.put_meta("region_of_robot", self.alloc.region_of_robot)
                 self._save_packages(plan.packages)
                 self.report = plan.report
             store.put_meta("scenario", sc.name)
@@ -170,6 +175,8 @@ class Mission:
             elif t.state == "done" and t.kind in ("navigate", "explore") and t.robot in self.robots:
                 self.robots[t.robot].finished = True
                 self.robots[t.robot].goals_reached = 1
+        self.alloc.regions = [[int(k) for k in g] for g in meta.get("regions", [])]
+        self.alloc.region_of_robot = {r: int(g) for r, g in meta.get("region_of_robot", {}).items()}
         self.done = bool(meta.get("done", False))
         self._event("resumed", f"resumed: {len(snap.detections)} detections, {self.alloc.remaining()} packages "
                     f"left, coverage {self.cov.coverage():.3f}", "")
@@ -184,6 +191,7 @@ class Mission:
             self.store.put_meta("phase", self.phase)
             self.store.put_meta("looks", {str(k): v for k, v in self.looks.items()})
             self.store.put_meta("done", self.done)
+            self.store.put_meta("regions", self.alloc.regions)
             self.store.put_meta("obstacles", [list(c) for c in self._obstacle_circles])
             self.store.put_meta("lost_bodies", {k: list(v) for k, v in self._lost_bodies.items()})
 

@@ -8,7 +8,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.coordinator.allocation import Allocator, assign_batch, cheapest, euclidean_cost
+from services.coordinator.allocation import (
+    Allocator,
+    assign_batch,
+    balanced_groups,
+    box_gap,
+    cheapest,
+    euclidean_cost,
+    package_box,
+)
 from services.coordinator.lanes import Lane, WorkPackage
 
 
@@ -82,3 +90,52 @@ def test_replace_drops_split_package():
     alloc.add([package(0, 0, 0)])
     alloc.replace(0, [package(1, 0, 0, 0.4), package(2, 0.6, 0, 0.4)])
     assert alloc.open_ids() == [1, 2] and alloc.remaining() == 2
+
+
+def test_balanced_groups_are_consecutive_and_of_about_equal_length():
+    pk = [package(k, 0.0, 0.1 * k, length=1.0 + (k % 3)) for k in range(13)]
+    groups = balanced_groups(pk, 3)
+    assert [k for g in groups for k in g] == list(range(13))  # every package once, in order
+    lengths = [sum(pk[k].length_m for k in g) for g in groups]
+    assert max(lengths) - min(lengths) <= 3.0  # within one package's length of each other
+    assert balanced_groups(pk[:2], 3) == [[0], [1]]  # fewer packages than groups: no empty group
+
+
+def test_regions_keep_robots_apart_and_the_first_done_takes_the_far_end_of_the_biggest_rest():
+    """Rows of work stacked in y, three robots starting bottom left: each sweeps its own region upward (a
+    region apart from the next robot all along); the robot that runs out takes the far end of the region with
+    the most open work, never the package beside the robot working there."""
+    alloc = Allocator()
+    alloc.add([package(k, 0.0, 0.1 * k, length=1.0) for k in range(12)])
+    starts = {"r1": (0.0, 0.0), "r2": (0.0, 0.2), "r3": (0.0, 0.4)}
+    alloc.set_regions(balanced_groups(list(alloc.packages.values()), 3), starts)
+    assert alloc.regions == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]]
+    assert sorted(alloc.region_of_robot.values()) == [0, 1, 2]
+    pos = dict(starts)
+
+    def others(robot):
+        return [package_box(alloc.packages[k]) for k, r in alloc.owner.items()
+                if r != robot and alloc.state[k] == "assigned"]
+
+    def next_for(robot):
+        return alloc.give_next(robot, pos[robot], exclude=others(robot), keep_m=0.15)
+
+    got = {r: next_for(r) for r in ("r1", "r2", "r3")}
+    assert sorted(got.values()) == [0, 4, 8]  # each its region's first package
+    by_region = {alloc.region_of_robot[r]: r for r in got}
+    fast, slow = by_region[0], by_region[1]
+    def finish(robot):
+        alloc.state[alloc.held_by(robot)] = "done"
+        pid = next_for(robot)
+        if pid is not None:
+            pos[robot] = alloc.packages[pid].start
+        return pid
+
+    third = by_region[2]
+    assert finish(fast) == 1 and finish(slow) == 5  # each on in its own region, in order
+    assert finish(fast) == 2 and finish(fast) == 3
+    stolen = finish(fast)  # region 0 is done: the far end of the region with the most open work
+    assert stolen == 11  # region 2 (9, 10, 11 open) before region 1 (6, 7)
+    assert box_gap(package_box(alloc.packages[stolen]), package_box(alloc.packages[alloc.held_by(third)])) >= 0.15
+    assert finish(slow) == 6 and finish(third) == 9  # the owners go on toward the stolen end
+    assert finish(fast) is None  # 7 and 10 are each beside someone's work: not given yet

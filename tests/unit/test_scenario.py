@@ -101,6 +101,7 @@ def test_random_placement_is_reproducible_and_keeps_clear_of_starts(tmp_path):
         ('profile = "thesis-robot"', 'profile = "tank"', "robots[0].profile", "unknown robot profile"),
         ('kind = "sweep"', 'kind = "dance"', "mission.kind", "expected one of"),
         ('planner = "astar"', 'planner = "rrt"', "mission.planner", "expected one of"),
+        ('planner = "astar"', 'planner = "astar"\nallocation = "greedy"', "mission.allocation", "expected one of"),
         ("seed = 7", "seed = 7.5", "random.seed", "expected an integer"),
         ("obstacle_radius = [0.03, 0.08]", "obstacle_radius = [0.08, 0.03]", "random.obstacle_radius", "min <= max"),
         ("[[mines]]\nx = 0.8", "[[mines]]\nx = 8.0", "mines[0]", "outside the field"),
