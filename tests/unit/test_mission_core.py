@@ -64,16 +64,15 @@ def test_a_robot_lost_mid_sweep_is_an_obstacle_where_it_stands_until_it_comes_ba
 def test_regions_allocation_gives_each_robot_its_own_region_and_survives_a_restart(tmp_path):
     """`mission.allocation = "regions"`: each robot's first package is its region's first, the regions are
     saved, and a restarted coordinator has the same regions and owners."""
-    text = SCENARIO_REGIONS
-    sc = parse_scenario(tomllib.loads(text), "regions.toml")
+    sc = parse_scenario(tomllib.loads(SCENARIO + 'allocation = "regions"\n'), "regions.toml")
     db = tmp_path / "m.sqlite"
     m = Mission(sc, Store(db))
     assert sc.mission.allocation == "regions"
-    assert len(m.alloc.regions) == 3 and sorted(m.alloc.region_of_robot.values()) == [0, 1, 2]
-    for rid in ("r1", "r2", "r3"):
+    assert len(m.alloc.regions) == 2 and sorted(m.alloc.region_of_robot.values()) == [0, 1]
+    for rid in ("r1", "r2"):
         m.on_alive(rid, True)
     m.tick(0.0)
-    firsts = {rid: m.alloc.held_by(rid) for rid in ("r1", "r2", "r3")}
+    firsts = {rid: m.alloc.held_by(rid) for rid in ("r1", "r2")}
     assert firsts == {rid: m.alloc.regions[g][0] for rid, g in m.alloc.region_of_robot.items()}
     m.checkpoint()
     regions, owners = m.alloc.regions, dict(m.alloc.region_of_robot)
@@ -81,22 +80,3 @@ def test_regions_allocation_gives_each_robot_its_own_region_and_survives_a_resta
     m2 = Mission(sc, Store(db))
     assert m2.alloc.regions == regions and m2.alloc.region_of_robot == owners
 
-
-SCENARIO_REGIONS = """
-name = "regions"
-[field]
-width = 1.8
-height = 1.5
-[[robots]]
-id = "r1"
-start = [0.1, 0.1, 0.0]
-[[robots]]
-id = "r2"
-start = [0.1, 0.3, 0.0]
-[[robots]]
-id = "r3"
-start = [0.1, 0.5, 0.0]
-[mission]
-kind = "sweep"
-allocation = "regions"
-"""
