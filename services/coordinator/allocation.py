@@ -6,7 +6,7 @@ persists it through the store). Costs are metres (or seconds: any additive unit,
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,7 +143,8 @@ class Allocator:
         return self.give_next(robot, xy)
 
     def give_next(self, robot: str, xy: tuple[float, float], *, avoid: Sequence[tuple[float, float, float, float]] = (),
-                  keep_m: float = 0.0, exclude: Sequence[tuple[float, float, float, float]] = ()) -> int | None:
+                  keep_m: float = 0.0, exclude: Sequence[tuple[float, float, float, float]] = (),
+                  alive: Collection[str] | None = None) -> int | None:
         """The cheapest open package for the robot. With `avoid` (boxes x0, y0, x1, y1: where the other robots
         are), packages nearer than keep_m to one of them cost more, steeply, so robots spread over the field
         instead of working side by side and meeting at every lane end. Packages nearer than keep_m to a box
@@ -155,7 +156,7 @@ class Allocator:
         ids = self.open_ids()
         if not ids:
             return None
-        pid = self._region_next(robot, exclude, keep_m)
+        pid = self._region_next(robot, xy, exclude, keep_m, alive)
         if pid is not None:
             self._give(robot, pid)
             return pid
@@ -174,10 +175,11 @@ class Allocator:
         self._give(robot, ids[k])
         return ids[k]
 
-    def _region_next(self, robot: str, exclude: Sequence[tuple[float, float, float, float]],
-                     keep_m: float) -> int | None:
+    def _region_next(self, robot: str, xy: tuple[float, float], exclude: Sequence[tuple[float, float, float, float]],
+                     keep_m: float, alive: Collection[str] | None) -> int | None:
         """The next open package of the robot's own region; else the far end of the region with the most open
-        work; None to fall back on the cheapest package (gap work, or every region's open end taken)."""
+        work (either end, the nearer first, of a region whose robot is gone: two robots then work it from both
+        ends); None to fall back on the cheapest package (gap work, or every region's open end taken)."""
         if not self.regions:
             return None
 
@@ -198,10 +200,15 @@ class Allocator:
             (g for g in range(len(self.regions)) if g != own and open_in(self.regions[g])),
             key=lambda g: -sum(self.packages[k].length_m for k in open_in(self.regions[g])),
         )
+        owned = {g for r, g in self.region_of_robot.items() if alive is None or r in alive}
         for g in others:
-            far = open_in(self.regions[g])[-1]
-            if clear(far):
-                return far
+            left = open_in(self.regions[g])
+            ends = [left[-1]] if g in owned else sorted(
+                {left[0], left[-1]}, key=lambda k: float(self.cost_fn(np.array([xy], dtype=float),
+                                                                       [self.packages[k]])[0, 0]))
+            for k in ends:
+                if clear(k):
+                    return k
         return None
 
     def on_lost(self, robot: str) -> list[int]:

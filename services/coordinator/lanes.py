@@ -201,6 +201,15 @@ class LanePlanner:
             self._grids = (free, self.h_feasible(gx, gy, fx, fy), self.h_feasible(gx, gy, bx, by))
         return self._grids
 
+    def reachable_with(self, keepouts: Sequence[Shape]) -> np.ndarray:
+        """`reachable_mask`, less the cells beside `keepouts` (detected mines) that no lane along either axis
+        reaches with the body clear of them (cells the lanes along the sweep's axis do not reach stay out)."""
+        base = self.reachable_mask()
+        if not keepouts:
+            return base
+        along = LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *keepouts), self.params, self.axis)
+        return base & (along.reachable_mask() | along.across().reachable_mask())
+
     def reachable_mask(self) -> np.ndarray:
         """Free cells within the detector radius of some h a lane (either heading) can put there."""
         free, hf, hb = self.grids()
@@ -264,6 +273,18 @@ class LanePlanner:
         Each step takes the feasible run (row, heading) whose footprint covers most still-uncovered target
         cells, trimmed to the cells it covers. Returns (lanes, target cells left uncovered).
         """
+        lanes, left = self.fill_mask(target, min_gain_cells=min_gain_cells, max_lanes=max_lanes)
+        return lanes, int(left.sum())
+
+    def across(self, extra: Sequence[Shape] = ()) -> LanePlanner:
+        """The same field with lanes along the other axis (and `extra` obstacles)."""
+        return LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *extra), self.params,
+                           "y" if self.axis == "x" else "x")
+
+    def fill_mask(
+        self, target: np.ndarray, *, min_gain_cells: int = 1, max_lanes: int = 10_000
+    ) -> tuple[list[Lane], np.ndarray]:
+        """`fill`, returning the target cells left uncovered as a grid."""
         free, hf, hb = self.grids()
         tgt = target.copy() if self.axis == "x" else target.T.copy()
         feas = [hf, hb] if self.axis == "x" else [hf.T, hb.T]
@@ -283,7 +304,7 @@ class LanePlanner:
                     if b - a >= 2:  # a lane needs a length to have a heading
                         cand.append((vi, a, b - 1, fwd))
         if not cand:
-            return [], int(tgt.sum())
+            return [], (tgt if self.axis == "x" else tgt.T).copy()
         c = np.array([(v, a, b) for v, a, b, _ in cand], dtype=np.int64)
         fwd_arr = np.array([f for *_, f in cand], dtype=bool)
         lanes: list[Lane] = []
@@ -320,7 +341,7 @@ class LanePlanner:
             ub = u_lo + (tb + 0.5) * self.cell_m
             v = v_lo + (vi + 0.5) * self.cell_m
             lanes.append(self._lane(ua, ub, v) if fwd_arr[best] else self._lane(ub, ua, v))
-        return lanes, int(tgt.sum())
+        return lanes, (tgt if self.axis == "x" else tgt.T).copy()
 
     def split(self, lanes: Sequence[Lane], shape: Shape) -> list[Lane]:
         """The lanes with the pieces removed where the body would touch `shape` (an obstacle found in the sweep)."""
@@ -366,11 +387,22 @@ class LanePlanner:
         return LanePlan(packages, reachable, free, unreach, uncovered, report)
 
     def gap_packages(
-        self, target: np.ndarray, *, first_id: int, max_length_m: float = 3.0, min_gain_cells: int = 1
+        self, target: np.ndarray, *, first_id: int, max_length_m: float = 3.0, min_gain_cells: int = 1,
+        parts: int = 1, keepouts: Sequence[Shape] = (),
     ):
-        """Work packages that sweep the `target` cells (coverage gaps): (packages, cells left uncoverable)."""
-        lanes, left = self.fill(target, min_gain_cells=min_gain_cells)
-        return chain_packages(lanes, first_id=first_id, max_length_m=max_length_m), left
+        """Work packages that sweep the `target` cells (coverage gaps): (packages, cells left uncoverable).
+
+        The lanes keep the body clear of `keepouts` (detected mines) as of obstacles, and what no lane along
+        the sweep's axis reaches is tried across it (the ground beside a mine, seen from the side). With `parts`
+        robots to share them, packages are at most 1/parts of the whole (not under 0.5 m), so that one robot
+        does not sweep every gap alone."""
+        along = LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *keepouts), self.params, self.axis)
+        lanes, rest = along.fill_mask(target, min_gain_cells=min_gain_cells)
+        more, rest = along.across().fill_mask(rest, min_gain_cells=min_gain_cells)
+        lanes, left = lanes + more, int(rest.sum())
+        total = sum(ln.length_m for ln in lanes)
+        limit = min(max_length_m, max(0.5, total / max(1, parts)))
+        return chain_packages(lanes, first_id=first_id, max_length_m=limit), left
 
 
 def _with_neighbour(m: np.ndarray, axis: str) -> np.ndarray:

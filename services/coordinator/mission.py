@@ -298,7 +298,7 @@ class Mission:
             return
         for shape in changed:
             self._add_obstacle(shape)
-        self.cov.set_free(self.lanes.reachable_mask())
+        self._refresh_free()
 
     def _add_obstacle(self, shape: Circle) -> None:
         """An obstacle found during the sweep: the lanes it cuts split (open packages replaced)."""
@@ -324,7 +324,7 @@ class Mission:
         body = (float(rs.xy[0]), float(rs.xy[1]), float(radius))
         self._lost_bodies[rs.robot] = body
         self._add_obstacle(Circle(*body, known=True))
-        self.cov.set_free(self.lanes.reachable_mask())
+        self._refresh_free()
         self._event("robot_obstacle", f"robot {rs.robot} stands at ({body[0]:.3f}, {body[1]:.3f}): the others "
                     "plan round it and the ground under it is not counted", rs.robot)
 
@@ -338,7 +338,7 @@ class Mission:
         old = self.lanes
         kept = [o for o in old.obstacles if not (isinstance(o, Circle) and (o.x, o.y, o.radius) == body)]
         self.lanes = LanePlanner(old.bounds, old.cell_m, kept, old.params, old.axis)
-        self.cov.set_free(self.lanes.reachable_mask())
+        self._refresh_free()
 
     # -- work -------------------------------------------------------------------------------------------------
     def _new_task(self, rs: RobotState, *, package_id: int | None = None, **kw) -> Task:
@@ -365,7 +365,8 @@ class Mission:
                 self._event("task_assigned", f"{self.kind} to {spec.goal} for {rs.robot}", rs.robot)
             return
         pid = self.alloc.give_next(rs.robot, rs.xy, avoid=self._others_work(rs.robot, positions=True),
-                                   exclude=self._others_work(rs.robot, positions=False), keep_m=self.keep_m)
+                                   exclude=self._others_work(rs.robot, positions=False), keep_m=self.keep_m,
+                                   alive={r.robot for r in self.robots.values() if r.alive})
         if pid is not None:
             pkg = self.alloc.packages[pid]
             self.store.set_package(pid, "assigned", rs.robot)
@@ -504,12 +505,26 @@ class Mission:
         self._event("task_assigned", f"confirm candidate {c.mine_id} at ({c.x:.3f}, {c.y:.3f}) by {rs.robot}",
                     rs.robot)
 
+    def _keepouts(self) -> list[Circle]:
+        """The agents' keep-out discs round the mines the fleet has detected (not the rejected ones)."""
+        r = self.profile.keepout_radius_m
+        return [Circle(c.x, c.y, r, known=True) for c in self.map.candidates if c.status != "rejected"]
+
+    def _refresh_free(self) -> None:
+        """The cells coverage counts: what a lane can reach, less the ground beside a detected mine that no
+        lane along either axis reaches with the body clear of its keep-out."""
+        if self.kind == "sweep":
+            self.cov.set_free(self.lanes.reachable_with(self._keepouts()))
+
     def _gap_work(self) -> bool:
         """Coverage gaps become packages; True if some were made."""
+        self._refresh_free()
         if self.cov.coverage() >= self.scenario.mission.coverage_target or self.gap_rounds >= 3:
             return False
         self.gap_rounds += 1
-        pkgs, left = self.lanes.gap_packages(self.cov.gaps_to_mask(2), first_id=self.alloc.next_id())
+        pkgs, left = self.lanes.gap_packages(self.cov.gaps_to_mask(2), first_id=self.alloc.next_id(),
+                                             parts=sum(1 for r in self.robots.values() if r.alive),
+                                             keepouts=self._keepouts())
         if not pkgs:
             return False
         self.alloc.add(pkgs)

@@ -110,3 +110,45 @@ def test_confirm_lane_stops_body_short_of_candidate():
     body_front = ln.y1 - PARAMS.detector_offset_m + PARAMS.body_radius_m
     assert body_front < 0.7  # the body never reaches the candidate
     assert abs(ln.y1 - 0.7) <= PARAMS.detector_radius_m  # the detector is over it at the end
+
+
+def test_gap_lanes_beside_a_detected_mine_keep_the_body_clear_and_reach_across_the_lanes():
+    """Around a detected mine, lanes along the sweep's axis cannot put the detector beside it (the body would
+    cross the keep-out): the gap lanes keep the body clear of the keep-out and sweep that ground from across,
+    and only what no heading reaches leaves the coverage's denominator."""
+    bounds = (0.0, 0.0, 1.2, 0.8)
+    planner = LanePlanner(bounds, 0.01, [], PARAMS)
+    assert planner.axis == "x"
+    mine = Circle(0.6, 0.4, PROFILE.keepout_radius_m, known=True)
+    # the ground beside the mine, across the lanes: 4-6 cm above and below it
+    gx, gy = np.meshgrid(planner.xc, planner.yc)
+    beside = (np.abs(gx - 0.6) <= 0.01) & (np.abs(np.abs(gy - 0.4) - 0.05) <= 0.01)
+    along_only = LanePlanner(bounds, 0.01, [mine], PARAMS)
+    assert not (along_only.reachable_mask() & beside).any(), "the x lanes do reach it: the test shows nothing"
+    reach = planner.reachable_with([mine])
+    assert reach[beside].all(), "ground beside the mine dropped from coverage though a y lane reaches it"
+    assert not reach[mine.contains(gx, gy)].any(), "the keep-out itself is not counted"
+    assert reach[planner.reachable_mask() & ~reach].sum() == 0
+    pkgs, left = planner.gap_packages(beside, first_id=0, keepouts=[mine])
+    lanes = [ln for p in pkgs for ln in p.lanes]
+    assert lanes and left == 0
+    assert any(abs(ln.x1 - ln.x0) < 1e-9 for ln in lanes), "no lane across the sweep's axis"
+    with_mine = LanePlanner(bounds, 0.01, [mine], PARAMS)
+    for ln in lanes:
+        assert body_clearance(with_mine, ln) >= PARAMS.margin_m - 1e-3, f"{ln} brings the body onto the keep-out"
+    fp = footprint_mask(lanes, bounds, 0.01, PARAMS.detector_radius_m)
+    assert fp[beside].all()
+
+
+def test_gap_packages_are_shared_out_among_the_robots():
+    bounds = (0.0, 0.0, 1.8, 1.5)
+    planner = LanePlanner(bounds, 0.01, [], PARAMS)
+    gap = np.zeros((planner.rows, planner.cols), dtype=bool)
+    for k in range(6):  # six short gaps, 0.15 m each, 0.2 m apart
+        gap[20 + 20 * k : 23 + 20 * k, 80:95] = True
+    one, _ = planner.gap_packages(gap, first_id=0)
+    three, _ = planner.gap_packages(gap, first_id=0, parts=3)
+    assert len(three) > len(one) and len(three) >= 3
+    # each at most a third of the lanes' length (0.5 m at least), or a single lane
+    limit = max(0.5, sum(ln.length_m for p in one for ln in p.lanes) / 3)
+    assert all(p.length_m <= limit + 1e-9 or len(p.lanes) == 1 for p in three)
