@@ -139,3 +139,24 @@ def test_regions_keep_robots_apart_and_the_first_done_takes_the_far_end_of_the_b
     assert box_gap(package_box(alloc.packages[stolen]), package_box(alloc.packages[alloc.held_by(third)])) >= 0.15
     assert finish(slow) == 6 and finish(third) == 9  # the owners go on toward the stolen end
     assert finish(fast) is None  # 7 and 10 are each beside someone's work: not given yet
+
+
+def test_a_lost_robots_region_is_worked_from_both_ends():
+    alloc = Allocator()
+    alloc.add([package(k, 0.0, 0.1 * k, length=1.0) for k in range(12)])
+    alloc.set_regions([[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]],
+                      {"r1": (0.0, 0.0), "r2": (0.0, 0.4), "r3": (0.0, 0.8)})
+    for k in (0, 1, 2, 3, 8, 9, 10, 11):
+        alloc.state[k] = "done"
+    alive = {"r1", "r3"}  # r2 is gone: region 1 (4-7) has no robot
+    below = alloc.give_next("r1", (0.0, 0.3), alive=alive)
+    above = alloc.give_next("r3", (0.0, 1.1), alive=alive, keep_m=0.15,
+                            exclude=[package_box(alloc.packages[below])])
+    assert (below, above) == (4, 7)  # each the end nearer to it
+    # with r2 alive, its far end only: r1 takes 7, not 4 beside r2's start
+    alloc2 = Allocator()
+    alloc2.add([package(k, 0.0, 0.1 * k, length=1.0) for k in range(12)])
+    alloc2.set_regions(alloc.regions, {"r1": (0.0, 0.0), "r2": (0.0, 0.4), "r3": (0.0, 0.8)})
+    for k in (0, 1, 2, 3):
+        alloc2.state[k] = "done"
+    assert alloc2.give_next("r1", (0.0, 0.3), alive={"r1", "r2", "r3"}) == 7
