@@ -3,8 +3,9 @@ robots, 5 to 30 mines, 1 to 4 unknown obstacles), each a whole mission in-proces
 robot, the coordinator's Mission), and the thesis strategy (each robot explores to a goal) on the same fields as
 the baseline. The missions run in worker processes, two at a time; the table of every figure is printed.
 
-What is asserted is what the product holds today; the issue's targets that are not met yet (coverage >= 99 %
-everywhere, mines found >= 98 %, the time ratio <= 1.3) are printed beside them and stated in the issue.
+What is asserted is what the product should hold: coverage >= 99 % on every field (the issue's target, held
+since the gap lanes reach beside detected mines), no run over a detected mine, few false alarms and collisions;
+the issue's targets not met yet (mines found >= 98 %, the time ratio <= 1.3) are printed beside them.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def test_sweep_on_ten_random_fields_against_the_thesis_baseline(results):
         assert s["mines_run_over_known"] == 0, f"{name}: ran over a detected mine: {s}"
         # the sweep covers the field; the thesis strategy only the corridors to its goals
         assert s["coverage"] >= 3 * e["coverage"], f"{name}: sweep {s['coverage']} vs baseline {e['coverage']}"
-        assert s["coverage"] >= 0.95, f"{name}: coverage {s['coverage']}"
+        assert s["coverage"] >= 0.99, f"{name}: coverage {s['coverage']}"
         loc = s["localization_error_m"]
         assert loc is not None and loc < 0.02, f"{name}: median localization error {loc}"
         free = s["free_area_m2"]
