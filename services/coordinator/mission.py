@@ -103,6 +103,7 @@ class Mission:
         self.phase = "work"
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
         self._lost_bodies: dict[str, tuple[float, float, float]] = {}  # robots gone mid-sweep, where they stand
+        self._beside_mines: np.ndarray | None = None  # cells beside detected mines no lane reaches (gap rounds)
         self.report: dict = {}
         snap = store.load()
         if snap.empty:
@@ -510,15 +511,23 @@ class Mission:
         r = self.profile.keepout_radius_m
         return [Circle(c.x, c.y, r, known=True) for c in self.map.candidates if c.status != "rejected"]
 
-    def _refresh_free(self) -> None:
+    def _refresh_free(self, *, mines: bool = False) -> None:
         """The cells coverage counts: what a lane can reach, less the ground beside a detected mine that no
-        lane along either axis reaches with the body clear of its keep-out."""
-        if self.kind == "sweep":
-            self.cov.set_free(self.lanes.reachable_with(self._keepouts()))
+        lane along either axis reaches with the body clear of its keep-out. That part is recomputed only with
+        `mines` (each gap round: it costs several times the rest, 240 ms on a 2.8 x 2 m field with 60
+        obstacles and 24 mines) and kept for the obstacle updates in between."""
+        if self.kind != "sweep":
+            return
+        base = self.lanes.reachable_mask()
+        if mines:
+            self._beside_mines = base & ~self.lanes.reachable_with(self._keepouts())
+        if self._beside_mines is not None:
+            base = base & ~self._beside_mines
+        self.cov.set_free(base)
 
     def _gap_work(self) -> bool:
         """Coverage gaps become packages; True if some were made."""
-        self._refresh_free()
+        self._refresh_free(mines=True)
         if self.cov.coverage() >= self.scenario.mission.coverage_target or self.gap_rounds >= 3:
             return False
         self.gap_rounds += 1
