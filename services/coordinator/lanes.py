@@ -163,12 +163,17 @@ class LanePlanner:
         self.xc = x0 + (np.arange(self.cols) + 0.5) * cell_m
         self.yc = y0 + (np.arange(self.rows) + 0.5) * cell_m
         self._grids: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._reach: np.ndarray | None = None
 
     # ---- geometry -------------------------------------------------------------------------------------------
 
     def with_obstacle(self, shape: Shape) -> LanePlanner:
         """The same planner with one more (discovered) obstacle."""
-        return LanePlanner(self.bounds, self.cell_m, (*self.obstacles, shape), self.params, self.axis)
+        return self.with_obstacles([shape])
+
+    def with_obstacles(self, shapes: Sequence[Shape]) -> LanePlanner:
+        """The same planner with more obstacles (discovered ones, or detected mines' keep-outs)."""
+        return LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *shapes), self.params, self.axis)
 
     def clearance(self, x, y) -> np.ndarray:
         """Distance (m) from axle positions to the nearest obstacle or the field border (<= 0 outside)."""
@@ -207,17 +212,23 @@ class LanePlanner:
         base = self.reachable_mask()
         if not keepouts:
             return base
-        along = LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *keepouts), self.params, self.axis)
+        along = self.with_obstacles(keepouts)
         return base & (along.reachable_mask() | along.across().reachable_mask())
 
     def reachable_mask(self) -> np.ndarray:
-        """Free cells within the detector radius of some h a lane (either heading) can put there."""
-        free, hf, hb = self.grids()
-        h = _with_neighbour(hf, self.axis) | _with_neighbour(hb, self.axis)
-        if not h.any():
-            return np.zeros_like(free)
-        dist = ndimage.distance_transform_edt(~h) * self.cell_m
-        return free & (dist <= self.params.detector_radius_m + 1e-9)
+        """Free cells within the detector radius of some h a lane (either heading) can put there (computed
+        once per planner, whose obstacles do not change; read-only)."""
+        if self._reach is None:
+            free, hf, hb = self.grids()
+            h = _with_neighbour(hf, self.axis) | _with_neighbour(hb, self.axis)
+            if h.any():
+                dist = ndimage.distance_transform_edt(~h) * self.cell_m
+                reach = free & (dist <= self.params.detector_radius_m + 1e-9)
+            else:
+                reach = np.zeros_like(free)
+            reach.setflags(write=False)
+            self._reach = reach
+        return self._reach
 
     # ---- lanes ----------------------------------------------------------------------------------------------
 
@@ -276,10 +287,9 @@ class LanePlanner:
         lanes, left = self.fill_mask(target, min_gain_cells=min_gain_cells, max_lanes=max_lanes)
         return lanes, int(left.sum())
 
-    def across(self, extra: Sequence[Shape] = ()) -> LanePlanner:
-        """The same field with lanes along the other axis (and `extra` obstacles)."""
-        return LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *extra), self.params,
-                           "y" if self.axis == "x" else "x")
+    def across(self) -> LanePlanner:
+        """The same field with lanes along the other axis."""
+        return LanePlanner(self.bounds, self.cell_m, self.obstacles, self.params, "y" if self.axis == "x" else "x")
 
     def fill_mask(
         self, target: np.ndarray, *, min_gain_cells: int = 1, max_lanes: int = 10_000
@@ -396,7 +406,7 @@ class LanePlanner:
         the sweep's axis reaches is tried across it (the ground beside a mine, seen from the side). With `parts`
         robots to share them, packages are at most 1/parts of the whole (not under 0.5 m), so that one robot
         does not sweep every gap alone."""
-        along = LanePlanner(self.bounds, self.cell_m, (*self.obstacles, *keepouts), self.params, self.axis)
+        along = self.with_obstacles(keepouts)
         lanes, rest = along.fill_mask(target, min_gain_cells=min_gain_cells)
         more, rest = along.across().fill_mask(rest, min_gain_cells=min_gain_cells)
         lanes, left = lanes + more, int(rest.sum())
