@@ -32,7 +32,7 @@ test: $(STAMP) apt firmware
 	$(BIN)/python -m pytest
 
 test-faults: $(STAMP) apt firmware
-	$(BIN)/python -m pytest -m faults tests/system
+	$(BIN)/python -m pytest -m "faults or not faults" tests/system
 
 test-trials: $(STAMP)
 	$(BIN)/python -m pytest -s -m trials tests/integration/test_sweep_quality.py

@@ -171,7 +171,7 @@ def issue(
 # Key expressions start with "*": the fleet name is one chunk (`--fleet`), so one config serves any fleet name.
 # A router shared by several fleets that must not see each other would put the fleet name there instead.
 
-ROBOT_WRITES = ("pose", "trace", "status", "path", "detection", "cmd")
+ROBOT_WRITES = ("pose", "trace", "status", "path", "detection", "track", "cmd")
 ROBOT_READS = ("telemetry", "task", "ack")
 
 
@@ -250,7 +250,7 @@ def access_control(robots: Sequence[str]) -> dict:
     rules += _role_rules(
         "coordinator",
         writes=["*/robot/*/task", "*/robot/*/ack", "*/map/update", "*/mission/state", "*/event"],
-        reads=[f"*/robot/*/{t}" for t in ("pose", "trace", "status", "path", "detection")],
+        reads=[f"*/robot/*/{t}" for t in ("pose", "trace", "status", "path", "detection", "track")],
         serves=["*/map/snapshot", "*/mission/state"],
         tokens=["*/alive/coordinator"],
         watches=["*/alive/**"],

@@ -1,7 +1,7 @@
 """Every Zenoh key expression of the product, built from the fleet name, in one place.
 
 Layout (FLEET defaults to "swarm"):
-    FLEET/robot/ID/{telemetry,cmd,pose,trace,status,detection,path}    robot and agent data
+    FLEET/robot/ID/{telemetry,cmd,pose,trace,status,detection,path,track}  robot and agent data
     FLEET/robot/ID/{task,ack}                                             from the coordinator to one robot
     FLEET/map/update, FLEET/map/snapshot (queryable)                      the fused map
     FLEET/mission/state (pub and queryable), FLEET/event                  the mission and its log
@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 DEFAULT_FLEET = "swarm"
-ROBOT_TOPICS = ("telemetry", "cmd", "pose", "trace", "status", "detection", "path", "task", "ack")
+ROBOT_TOPICS = ("telemetry", "cmd", "pose", "trace", "status", "detection", "path", "track", "task", "ack")
 
 
 def _check_chunk(name: str, what: str) -> str:

@@ -54,6 +54,10 @@ class RobotProfile:
     safety_margin_m: float = 0.008  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
     keepout_radius_m: float = 0.035  # a detected mine blocks a disc this big (plus the body inflation): how far a
     # single pass can misplace it (a footprint radius across the track, more along it after a stop) + 1 cm
+    confirm_margin_m: float = 0.005  # a look's half pass stops the body's front this short of the mine's nearest
+    look_coast_m: float = 0.005  # and allows for this much coasting after the stop (ramp-down floor x stopping)
+    own_look: bool = True  # a robot that finds a mine on a sweep backs off and passes over it again at once
+    own_look_passes: int = 2  # up to this many passes after the first, until one sees the metal again
     obstacle_report_range_m: float = 0.2  # range readings nearer than this become obstacles in the agent's map
     # (an echo may come from anywhere in the cone: the on-axis estimate is off by up to range * sin(cone / 2))
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big
@@ -110,13 +114,22 @@ class RobotProfile:
     def swath_m(self) -> float:
         return 2.0 * self.detector_radius_m
 
-    def safe_sweep_speed_mps(self, margin: float = 0.8) -> float:
+    def lead_at_m(self, lateral_m: float = 0.0) -> float:
+        """How far ahead of the body a mine `lateral_m` off the detector's track is when it enters the footprint
+        (SPEC 5's a + r - R on the track; less off it: the footprint's edge is nearer the axle, the body's
+        wider part nearer the mine). 1.55 cm at the footprint's rim with the thesis robot."""
+        y = min(abs(lateral_m), self.detector_radius_m)
+        r, big = self.detector_radius_m, self.body_radius_m
+        return self.detector_offset_m + math.sqrt(r * r - y * y) - math.sqrt(max(big * big - y * y, 0.0))
+
+    def safe_sweep_speed_mps(self, margin: float = 0.8, lateral_m: float = 0.0) -> float:
         """Fastest speed at which the robot stops before its body reaches a just-detected point.
 
-        The detector leads the body by `detector_lead_m`; stopping takes `stopping_time_s`. A margin < 1 keeps
-        some of that lead in reserve. Never more than the path controller's vmax.
+        The detector leads the body by `detector_lead_m` (for a point on its track; `lead_at_m(lateral_m)` for
+        one off it); stopping takes `stopping_time_s`. A margin < 1 keeps some of that lead in reserve. Never
+        more than the path controller's vmax.
         """
-        lead = self.detector_lead_m
+        lead = self.lead_at_m(lateral_m)
         if lead <= 0:
             return 0.0
         return min(self.path_vmax_mps, margin * lead / self.stopping_time_s)

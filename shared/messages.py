@@ -385,6 +385,18 @@ class PathMsg(Message):
     points: tuple[tuple[float, float], ...] = f((), maxlen=200_000)
 
 
+@message("track")
+class SweptTrack(Message):
+    """Where the detector swept while the coordinator could not be reached (a radio partition, a coordinator
+    restart): point h's segments, sent once when its liveliness token is back, so the ground is counted as
+    swept instead of being swept again. The poses of that time were published and lost; the misses they would
+    have added to the mine map are not replayed (fewer misses only keep a candidate's probability higher)."""
+
+    robot: str = f(maxlen=ID_MAX)
+    stamp_s: float = f(lo=0.0)
+    segments: tuple[tuple[float, float, float, float], ...] = f((), maxlen=200_000)  # (x0, y0, x1, y1) of h
+
+
 # --------------------------------------------------------------------------------------------------------------
 # coordinator -> fleet
 

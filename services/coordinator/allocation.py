@@ -83,6 +83,7 @@ class Allocator:
     cost_fn: CostFn = euclidean_cost
     regions: list[list[int]] = field(default_factory=list)  # package ids, in the order they are swept
     region_of_robot: dict[str, int] = field(default_factory=dict)
+    replaced_by: dict[int, list[int]] = field(default_factory=dict)  # a split package -> what it became
 
     def set_regions(self, regions: Sequence[Sequence[int]], robots: dict[str, tuple[float, float]]) -> None:
         """Regions of package ids; robots (id -> where they start) matched to them by travel cost to each
@@ -224,10 +225,42 @@ class Allocator:
         self.state[package_id] = "dropped"
         self.owner.pop(package_id, None)
         self.add(new)
+        self.replaced_by[package_id] = [p.package_id for p in new]
         for region in self.regions:  # the new packages take the old one's place in its region
             if package_id in region:
                 k = region.index(package_id)
                 region[k : k + 1] = [p.package_id for p in new]
+
+    def restore(self, package_id: int) -> bool:
+        """Undo the splits of a package, if nothing it became has been given out: what it became is dropped
+        and it is open again (in its region's place). False, and nothing changed, otherwise."""
+        def leaves(k: int) -> list[int]:
+            if k not in self.replaced_by:
+                return [k]
+            return [v for c in self.replaced_by[k] for v in leaves(c)]
+
+        if self.state.get(package_id) == "open":
+            return True
+        if package_id not in self.replaced_by:
+            return False
+        now = leaves(package_id)
+        if any(self.state.get(k) != "open" for k in now):
+            return False
+        for k in now:
+            self.state[k] = "dropped"
+        for region in self.regions:
+            at = [i for i, k in enumerate(region) if k in now]
+            if at:
+                region[at[0] : at[0] + 1] = [package_id]
+                region[:] = [k for k in region if k not in now]
+        self.state[package_id] = "open"
+        return True
+
+    def take(self, robot: str, pid: int) -> None:
+        """The robot holds this open package again (it came back with the task it had when it went)."""
+        if self.state.get(pid) != "open":
+            raise ValueError(f"package {pid} is {self.state.get(pid, 'unknown')}, not open")
+        self._give(robot, pid)
 
     def _give(self, robot: str, pid: int) -> None:
         self.state[pid] = "assigned"

@@ -12,10 +12,12 @@ Channels, so no evidence counts twice: misses come from the pose stream (`add_mi
 come from Detection messages (`add_detection`, reliable, idempotent on (robot, seq)).
 
 Candidate lifecycle: cells above candidate_p cluster (scipy.ndimage.label) into a candidate at the weighted
-centroid; a candidate seen by one look needs a second look (another robot, or another heading); it is confirmed
-when two distinct looks hit it and its probability is at least confirm_p, rejected when its probability falls
-below reject_p (a second look that saw nothing), and a rejected one that is hit again is a candidate again.
-Confirmed is final.
+centroid; a candidate seen by one look needs a second look; it is confirmed when two looks hit it and its
+probability is at least confirm_p, rejected when its probability falls below reject_p (a second look that saw
+nothing), and a rejected one that is hit again is a candidate again. Confirmed is final. A look is a pass of a
+detector over the candidate, and each detection is one: an agent reports metal once per pass (it stops at the
+first reading and backs off, reporting nothing while it does), so a robot's pass again over a mine it has just
+found (services/robot_agent/agent.py, `_start_own_look`) is a look as another robot's would be.
 """
 
 from __future__ import annotations
@@ -77,7 +79,6 @@ class MapParams:
     match_radius_m: float | None = (
         None  # a cluster within this of a candidate is that candidate (default 2 r)
     )
-    look_heading_rad: float = math.pi / 4  # the same robot from a heading this different is another look
     obstacle_merge_m: float = 0.05  # reports this close to an obstacle record's edge join it
 
 
@@ -93,7 +94,7 @@ class Candidate:
     probability: float
     status: str = "candidate"
     hits: int = 0
-    looks: list[tuple[str, float | None]] = field(default_factory=list)  # (robot, heading) per distinct look
+    looks: list[tuple[str, float | None]] = field(default_factory=list)  # (robot, heading) per look (detection)
 
     def record(self) -> MineRecord:
         return MineRecord(
@@ -294,8 +295,7 @@ class MineMap:
                 if cand is None:
                     continue
                 cand.hits += 1
-                if self._new_look(cand, robot, heading):
-                    cand.looks.append((robot, heading))
+                cand.looks.append((robot, heading))
             self._pending = []
             self._dirty = False
         for cand in self.candidates:
@@ -310,17 +310,6 @@ class MineMap:
                 cand.status = "confirmed"
             elif cand.probability < p.reject_p:
                 cand.status = "rejected"
-
-    def _new_look(self, cand: Candidate, robot: str, heading: float | None) -> bool:
-        for r, h in cand.looks:
-            if r != robot:
-                continue
-            if heading is None or h is None:
-                return False
-            diff = abs((heading - h + math.pi) % (2 * math.pi) - math.pi)
-            if diff < self.params.look_heading_rad:
-                return False
-        return True
 
     def _nearest(self, x: float, y: float, within: float) -> Candidate | None:
         best, bd = None, within

@@ -65,6 +65,7 @@ class LaneParams:
     body_radius_m: float
     margin_m: float = 0.022  # extra clearance of the body beyond its radius
     confirm_margin_m: float = 0.005  # a confirm look's half pass stops the body's front this short of the candidate
+    look_coast_m: float = 0.005  # and allows for this much coasting after the stop
     step_m: float = 0.0025  # sampling step along a lane for the clearance checks (< margin_m)
 
     @classmethod
@@ -82,6 +83,8 @@ class LaneParams:
             detector_offset_m=profile.detector_offset_m,
             body_radius_m=profile.body_radius_m,
             margin_m=margin_m,
+            confirm_margin_m=profile.confirm_margin_m,
+            look_coast_m=profile.look_coast_m,
             step_m=min(margin_m / 2, profile.detector_radius_m / 4),
         )
 
@@ -570,13 +573,15 @@ def confirm_lane(
     """A short lane that brings the detector up to (x, y) heading `heading_rad` and stops there (a half pass:
     the body must never cross a suspected mine, so no look can pass fully over one).
 
-    It ends with h at the candidate plus (a - body_radius - margin - uncertainty_m), so the body's front stops
-    that far short of the candidate even if the detector misses it. None if the body cannot approach from there.
+    It ends with h at the candidate plus (a - body_radius - margin - coast - uncertainty_m), so the body's front
+    stops the margin short of a mine `uncertainty_m` nearer than the candidate, after coasting, even if the
+    detector misses it. None if the body cannot approach from there.
     """
     p = planner.params
     length = approach_m if approach_m is not None else 2.0 * p.detector_radius_m + p.spacing_m
     dx, dy = math.cos(heading_rad), math.sin(heading_rad)
-    overshoot = min(p.detector_radius_m, p.detector_offset_m - p.body_radius_m - p.confirm_margin_m - uncertainty_m)
+    overshoot = min(p.detector_radius_m,
+                    p.detector_offset_m - p.body_radius_m - p.confirm_margin_m - p.look_coast_m - uncertainty_m)
     t = np.linspace(-length, overshoot, max(2, int(math.ceil(abs(length + overshoot) / p.step_m)) + 1))
     hx, hy = x + t * dx, y + t * dy
     if not planner.h_feasible(hx, hy, dx, dy).all():

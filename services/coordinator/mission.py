@@ -32,6 +32,7 @@ from shared.messages import (
     MissionState,
     Pose,
     Status,
+    SweptTrack,
     Task,
 )
 from shared.scenario import Scenario
@@ -56,6 +57,9 @@ class RobotState:
     confirm_id: int | None = None  # the candidate it is confirming
     parked: bool = False  # sent home for want of work
     park_goal: tuple[float, float] | None = None  # where it was sent to park
+    lost_task: tuple[Task, int] | None = None  # the sweep task (and package) it had when it went
+    lost_at: float | None = None  # mission time its token went (None: alive, or never seen)
+    sigma_m: float = 0.0  # its odometry's own uncertainty, from its last pose
 
 
 @dataclass
@@ -78,6 +82,7 @@ def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
 
 class Mission:
     RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
+    LOST_GRACE_S = 60.0  # mission seconds the coverage gaps wait for a lost robot to come back (a partition)
 
     def __init__(self, scenario: Scenario, store: Store):
         self.scenario = scenario.resolved()
@@ -205,16 +210,20 @@ class Mission:
         if rs.alive == up:
             return
         rs.alive = up
+        rs.lost_at = None if up else self.stamp_s
         if up:
             self._event("robot_joined", f"robot {robot} is alive", robot)
             self._body_back(robot)
             rs.acked = False  # a (re)started agent gets its task again
+            self._readopt(rs)
             self._give_work(rs)
         else:
             self._event("robot_lost", f"robot {robot} is gone: its work goes back to the pool", robot)
             back = self.alloc.on_lost(robot)
             for pid in back:
                 self.store.set_package(pid, "open", None)
+            if rs.task is not None and rs.task.kind == "sweep" and back:
+                rs.lost_task = (rs.task, back[0])
             if rs.task is not None and rs.task.kind in ("sweep", "confirm"):
                 self.store.set_task_state(rs.task.task_id, "lost", self.stamp_s)
                 rs.task = None
@@ -222,6 +231,30 @@ class Mission:
             self.cov.forget(robot)
             self._lost_body(rs)
             self._assign_idle()
+
+    def _readopt(self, rs: RobotState) -> None:
+        """A robot back after a partition (its token went when the lease expired, it comes back when the link
+        heals) has gone on with its task meanwhile: if no other robot has taken its package since, it keeps it,
+        with the same task, so nothing is swept twice; the agent takes the re-sent task as a repeat and its
+        status says how far it got. If another robot took the package (it had to: a robot that goes silent
+        cannot be told from a dead one), the returning robot gets new work instead."""
+        lost, rs.lost_task = rs.lost_task, None
+        if lost is None:
+            return
+        task, pid = lost
+        # its body, an obstacle while it was gone, may have split its own package: undone if nobody took a part
+        was = {k for k, v in self.alloc.state.items() if v == "open"}
+        if not self.alloc.restore(pid):
+            return
+        for k in was - {k for k, v in self.alloc.state.items() if v == "open"}:
+            self.store.set_package(k, "dropped", None)
+        self.alloc.take(rs.robot, pid)
+        self.store.set_package(pid, "assigned", rs.robot)
+        self.store.set_task_state(task.task_id, "sent", self.stamp_s)
+        rs.task, rs.acked, rs.last_sent_s = task, False, -1e9
+        self.package_of_task[task.task_id] = pid
+        self._event("task_assigned", f"robot {rs.robot} back: goes on with task {task.task_id} (package {pid})",
+                    rs.robot)
 
     def on_status(self, st: Status) -> None:
         rs = self.robots.get(st.robot)
@@ -269,7 +302,7 @@ class Mission:
             return
         self.stamp_s = max(self.stamp_s, pose.stamp_s)
         hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
-        rs.xy, rs.phi = (pose.x, pose.y), pose.phi
+        rs.xy, rs.phi, rs.sigma_m = (pose.x, pose.y), pose.phi, pose.sigma_m
         r = self.profile.detector_radius_m
         self.cov.on_pose(pose.robot, hx, hy, r, pose.sweeping)
         if pose.sweeping and not pose.metal and rs.last_h is not None:
@@ -277,6 +310,19 @@ class Mission:
             if step > 1e-4:
                 self.map.add_miss(hx, hy, step_m=step)
         rs.last_h = (hx, hy)
+
+    def on_track(self, track: SweptTrack) -> int:
+        """Ground a robot swept while this coordinator could not hear it: counted as swept (segments longer
+        than the coverage's pose gap are left out, as a jump between two poses is). Returns new cells."""
+        if track.robot not in self.robots or not track.segments:
+            return 0
+        seg = np.asarray(track.segments, dtype=float).reshape(-1, 4)
+        seg = seg[np.isfinite(seg).all(axis=1)]
+        seg = seg[np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) <= self.cov.max_gap_m]
+        n = self.cov.mark_segments(seg, self.profile.detector_radius_m)
+        self._event("track", f"{track.robot}: {len(seg)} segments swept while out of reach, {n} cells new",
+                    track.robot)
+        return n
 
     def on_detection(self, det: Detection) -> None:
         """Fuse (once per (robot, seq)), and acknowledge every time so the robot's outbox empties."""
@@ -490,15 +536,29 @@ class Mission:
         if best is None:
             return
         c = best[1]
+        self.looks[c.mine_id] = self.looks.get(c.mine_id, 0) + 1
+        # the half pass stops short by how far the mine may lie nearer: a single pass places it only to within
+        # the footprint radius across its heading, and the two robots' odometries (the finder's and this
+        # one's: the largest in the fleet stands for the finder's) may disagree by twice their sigmas. If
+        # the footprint would then stop short of the candidate, the look could see nothing there: not taken,
+        # and the candidate stays reported (its finder's own passes are the look that counts, agent.py)
+        fleet_sigma = max((r.sigma_m for r in self.robots.values()), default=0.0)
+        u = self.profile.detector_radius_m + 2.0 * (rs.sigma_m + fleet_sigma)
+        p = self.lanes.params
+        reach = p.detector_radius_m + min(p.detector_radius_m, p.detector_offset_m - p.body_radius_m
+                                          - p.confirm_margin_m - p.look_coast_m - u)
+        if reach < 0.005:
+            self._event("look_skipped", f"candidate {c.mine_id}: a look by {rs.robot} would stop its footprint "
+                        f"short of it (pose uncertainty {u - self.profile.detector_radius_m:.3f} m): not taken",
+                        rs.robot)
+            return
         # across the first look's heading, from whichever side the body can approach
         h0 = next((h for _, h in c.looks if h is not None), 0.0)
         lane = None
         for dh in (math.pi / 2, -math.pi / 2, math.pi, 0.0):
-            # a single pass places a mine only to within the footprint radius across it: stop that much shorter
-            lane = confirm_lane(self.lanes, c.x, c.y, h0 + dh, uncertainty_m=self.profile.detector_radius_m)
+            lane = confirm_lane(self.lanes, c.x, c.y, h0 + dh, uncertainty_m=u)
             if lane is not None:
                 break
-        self.looks[c.mine_id] = self.looks.get(c.mine_id, 0) + 1
         if lane is None:
             return
         rs.confirm_id = c.mine_id
@@ -554,7 +614,9 @@ class Mission:
         self._assign_idle()
         working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
         if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
-            if self._gap_work():
+            if self._waiting_for_lost():
+                pass
+            elif self._gap_work():
                 self._assign_idle()
             elif not any(r.task is not None and r.task.kind != "home" for r in self.robots.values()):
                 open_c = [c for c in self.map.needs_look()
@@ -564,6 +626,19 @@ class Mission:
         elif self.kind != "sweep" and all(r.finished for r in self.robots.values()):
             self._finish()
         return resend
+
+    def _waiting_for_lost(self) -> bool:
+        """The packages are done, but a robot went recently (within LOST_GRACE_S of mission time) or none is
+        left: the gaps wait. A partitioned robot sweeps on and hands its track over when it is back, and it may
+        have been walling another in (its last place is an obstacle to the others' plans); gap rounds spent
+        meanwhile would be wasted, and a mission ended then would end with its detections still in the
+        robots' outboxes. A robot that stays away longer is counted out, and the others sweep the gaps."""
+        lost = [r for r in self.robots.values() if not r.alive and r.lost_at is not None]
+        if not lost:
+            return False
+        if not any(r.alive for r in self.robots.values()):
+            return True
+        return any(self.stamp_s - r.lost_at < self.LOST_GRACE_S for r in lost)
 
     def _finish(self) -> None:
         self.done = True

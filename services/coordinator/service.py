@@ -12,7 +12,7 @@ from pathlib import Path
 from services.coordinator.mission import Mission
 from services.coordinator.store import Store
 from shared.bus import Bus, QueryRefused, ZenohOptions
-from shared.messages import Detection, MapSnapshot, MissionState, Pose, Status
+from shared.messages import Detection, MapSnapshot, MissionState, Pose, Status, SweptTrack
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.coordinator")
@@ -35,6 +35,7 @@ class CoordinatorService:
         bus.subscribe(k.all_robots("status"), Status, self._on_status)
         bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
         bus.subscribe(k.all_robots("detection"), Detection, self._on_detection)
+        bus.subscribe(k.all_robots("track"), SweptTrack, self._on_track)
         bus.queryable(k.mission_state, self._state_query)
         bus.queryable(k.map_snapshot, self._snapshot_query)
         bus.token(k.alive("coordinator"))
@@ -62,6 +63,14 @@ class CoordinatorService:
             return
         with self.lock:
             self.mission.on_pose(pose)
+
+    def _on_track(self, track: SweptTrack, key: str) -> None:
+        if track.robot != self._robot_of(key):
+            self.bus.stats.rejected[key] += 1
+            return
+        with self.lock:
+            self.mission.on_track(track)
+        self._flush()
 
     def _on_detection(self, det: Detection, key: str) -> None:
         if det.robot != self._robot_of(key):

@@ -50,6 +50,21 @@ class Leg:
     fast: bool | None = None  # the rest of the leg is over swept ground: full speed
     hops: deque | None = None  # a straight-hop transit: the hops still to go, each (h path, heading)
     full_path: np.ndarray | None = None  # the whole planned path of h (for the viewer)
+    own_look: bool = False  # a leg of the second look the robot takes at a mine it has just found
+    dwell_ticks: int = 0  # ticks to stand still at the end (a scan: the detector's reading of the last move
+    # comes with the next telemetry, and the body coasts on for the stopping time)
+
+
+@dataclass
+class Found:
+    """A mine this robot has just found on a sweep, while it looks at it again (`AgentCore._start_own_look`)."""
+
+    x: float
+    y: float
+    heading: float  # the body's heading when the detector saw it
+    distance_m: float  # the odometry's distance travelled then
+    reach_h: tuple[float, float]  # the farthest point h got along that heading before backing off
+    passes: int = 0  # passes over it since
 
 
 @dataclass
@@ -133,6 +148,14 @@ class AgentCore:
                                               profile.body_radius_m + profile.plan_margin_m,
                                               border_m=profile.body_radius_m + profile.border_margin_m)
         self.safe_speed = profile.safe_sweep_speed_mps()
+        # a mine first found by a lane may lie up to half the lane spacing off its track (beyond, the neighbouring
+        # lane's footprint covers it too), where it enters the footprint nearer the body than on the track: a
+        # mine 2.26 cm off a lane was run over at the on-track speed (0.122 m/s) in a trial, after its detection.
+        # Lanes and looks go at the speed that stops short of such a mine (0.088 m/s with the default overlap).
+        half_spacing = profile.detector_radius_m - scenario.mission.lane_overlap / 2
+        self.lane_speed = min(self.safe_speed, profile.safe_sweep_speed_mps(lateral_m=half_spacing))
+        # a look stands still at its end until the body has stopped and the detector's last reading is in
+        self.scan_dwell = int(math.ceil(profile.stopping_time_s / profile.control_period_s)) + 1
         # on curves a mine can enter the footprint from its side, where it leads the body by less: transits over
         # ground not yet swept go at the speed that stops within that smaller lead
         side_lead = math.hypot(profile.detector_offset_m, profile.detector_radius_m) - profile.body_radius_m
@@ -150,6 +173,7 @@ class AgentCore:
         self.legs: deque[Leg] = deque()
         self.metal_prev = False
         self.backoff: tuple[float, float] | None = None  # detection point we are backing away from
+        self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
         self.mines: list[tuple[float, float]] = []
         # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
@@ -279,10 +303,12 @@ class AgentCore:
         self.gave_up = False
         self.legs.clear()
         self.backoff = None
+        self.found = None
         speed = task.speed_mps or self.safe_speed
         speed = min(speed, self.safe_speed) if task.kind in ("sweep", "explore", "confirm") else speed
         # a robot never drives faster than the mine-safe speed over ground that may not be swept
         speed = min(speed, self.safe_speed)
+        lane_speed = min(speed, self.lane_speed)
         if task.kind == "stop":
             self.state, self.task_state = "stopped", "done"
             return True
@@ -298,15 +324,16 @@ class AgentCore:
                                      approach=((x1 - x0) / n_, (y1 - y0) / n_)))
                 n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.02) + 1)
                 pts = np.column_stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)])
-                self.legs.append(Leg("lane", (x1, y1), path=pts, speed_mps=speed, lane=i))
+                self.legs.append(Leg("lane", (x1, y1), path=pts, speed_mps=lane_speed, lane=i))
         elif task.kind == "confirm" and task.lanes:
             for x0, y0, x1, y1 in task.lanes:  # half passes that stop short of the candidate
                 n_ = math.hypot(x1 - x0, y1 - y0) or 1.0
                 self.legs.append(Leg("transit", (x0, y0), speed_mps=speed, approach=((x1 - x0) / n_, (y1 - y0) / n_)))
                 pts = np.column_stack([np.linspace(x0, x1, 8), np.linspace(y0, y1, 8)])
-                self.legs.append(Leg("scan", (x1, y1), path=pts, speed_mps=speed))
+                self.legs.append(Leg("scan", (x1, y1), path=pts, speed_mps=lane_speed,
+                                     dwell_ticks=self.scan_dwell))
         elif task.kind == "confirm" and task.goal is not None:
-            self.legs.extend(self._confirm_legs(task.goal, speed))
+            self.legs.extend(self._confirm_legs(task.goal, speed, lane_speed))
         else:
             self.task_state = "failed"
             self.detail = f"task {task.task_id}: {task.kind} needs {'a goal' if task.goal is None else 'lanes'}"
@@ -330,19 +357,68 @@ class AgentCore:
         if t is not None:
             self.on_known_mine(*t)
 
-    def _confirm_legs(self, goal: tuple[float, float], speed: float) -> list[Leg]:
-        """Approach the candidate from across the lanes (another heading than the sweep's), then scan over it."""
+    def _confirm_legs(self, goal: tuple[float, float], speed: float, scan_speed: float) -> list[Leg]:
+        """A confirm task with a goal only: approach the candidate from across the lanes, then a half pass at
+        it that stops the body's front short of a mine a footprint radius (and the odometry's 2 sigma) nearer
+        than the candidate, after coasting."""
+        p = self.profile
         gx, gy = goal
+        stop = (p.body_radius_m + p.confirm_margin_m + p.look_coast_m + p.detector_radius_m
+                + 2.0 * self.odom.sigma_m - p.detector_offset_m)
         for ang in (math.pi / 2, -math.pi / 2, 0.0, math.pi):
-            d = 0.12
-            sx, sy = gx - d * math.cos(ang), gy - d * math.sin(ang)
-            # h stops just short of the candidate: the body never reaches it even when the detector misses
-            ex, ey = gx - 0.01 * math.cos(ang), gy - 0.01 * math.sin(ang)
+            c, s_ = math.cos(ang), math.sin(ang)
+            sx, sy = gx - 0.12 * c, gy - 0.12 * s_
+            ex, ey = gx - stop * c, gy - stop * s_
             if bool(self.grid.is_free(sx, sy)) and self.scenario.field.contains(ex, ey):
-                n = 8
-                pts = np.column_stack([np.linspace(sx, ex, n), np.linspace(sy, ey, n)])
-                return [Leg("transit", (sx, sy), speed_mps=speed), Leg("scan", (ex, ey), path=pts, speed_mps=speed)]
+                pts = np.column_stack([np.linspace(sx, ex, 8), np.linspace(sy, ey, 8)])
+                return [Leg("transit", (sx, sy), speed_mps=speed), Leg("scan", (ex, ey), path=pts, speed_mps=scan_speed,
+                                                                               dwell_ticks=self.scan_dwell)]
         return [Leg("transit", (gx, gy), speed_mps=speed)]
+
+    def _start_own_look(self, events: list[str]) -> bool:
+        """Backed off a mine found on a sweep: pass over it again at once, the same way, up to where the body
+        stopped the first time less a margin (`found.reach_h`), then back off again. The body has been there,
+        short of the mine; the mine, which entered the footprint's leading edge and was coasted past, lies under
+        the footprint there. The pose error since the first pass is only the drift of the back-off and the way
+        back. A second look by another robot (or later) would add its whole drift and the finder's, and a half
+        pass across the first heading must stop short by the first footprint's reach across it, which leaves
+        the footprint short of the candidate. Up to `own_look_passes` passes, until one sees the metal again.
+        False if none is to be taken (the fleet then looks at it)."""
+        f = self.found
+        if f is None or self.task is None or self.task.kind != "sweep" or not self.profile.own_look:
+            self.found = None
+            return False
+        p = self.profile
+        drift = 2.0 * p.odometry_drift_per_m * (self.odom.distance_m - f.distance_m + 0.3)
+        stop = p.confirm_margin_m + p.look_coast_m + drift
+        c, s_ = math.cos(f.heading), math.sin(f.heading)
+        hx, hy = self.odom.h
+        length = (f.reach_h[0] - hx) * c + (f.reach_h[1] - hy) * s_ - stop
+        if f.passes >= p.own_look_passes or length < 0.02:
+            self.found = None
+            if f.passes == 0:
+                return False
+            events.append("passed over it again and saw nothing")
+            self._end_own_look(events)
+            return True
+        f.passes += 1
+        ex, ey = hx + length * c, hy + length * s_
+        n = max(2, int(length / 0.01) + 1)
+        pts = np.column_stack([np.linspace(hx, ex, n), np.linspace(hy, ey, n)])
+        self.confirm_target = (f.x, f.y)
+        self.legs.appendleft(Leg("scan", (ex, ey), path=pts, speed_mps=self.lane_speed, own_look=True,
+                                  dwell_ticks=self.scan_dwell))
+        events.append(f"pass {f.passes + 1} over the mine at ({f.x:.3f}, {f.y:.3f})")
+        return True
+
+    def _end_own_look(self, events: list[str]) -> None:
+        """The own look is over: the mine is a keep-out again; the sweep goes on round it."""
+        self._restore_keepout()
+        self.confirm_target = None
+        while self.legs and self.legs[0].own_look:
+            self.legs.popleft()
+        if self.legs and self.legs[0].track is not None and not self._detour(self.legs[0], events):
+            self._drop_leg(events)
 
     # -- link -------------------------------------------------------------------------------------------------
     def on_link_lost(self) -> bool:
@@ -433,10 +509,19 @@ class AgentCore:
         return (float(fx), float(fy))
 
     def _contact_distance(self, x: float, y: float) -> float:
-        """Distance from a body-centre position to the nearest occupied cell (obstacles and mine keep-outs)."""
+        """Distance from a body-centre position to the nearest obstacle cell, mine keep-out or field edge.
+
+        Obstacles by the grid's raster (distance to the nearest occupied cell's centre); the keep-outs exactly
+        (to the disc's edge), because a robot left inside one's margin (its back-off blocked) must be able to
+        leave along it: on the raster a tangent step can read nearer by a fraction of a cell, and the filter
+        held such a robot for good."""
         g = self.grid
         if self._edt_version != g.version:
-            self._edt = ndimage.distance_transform_edt(~g.occupied) * g.cell_m
+            r_k = self.profile.keepout_radius_m
+            kept = [sh for sh in g.shapes if not (isinstance(sh, Circle) and abs(sh.radius - r_k) < 1e-9)]
+            occ = OccupancyGrid.from_shapes(g.bounds, g.cell_m, kept, 0.0).occupied if kept else None
+            self._edt = (ndimage.distance_transform_edt(~occ) * g.cell_m if occ is not None and occ.any()
+                         else np.full(g.shape, np.inf))
             self._edt_version = g.version
         r, c = (int(v) for v in g.world_to_cell(x, y))
         if not (0 <= r < g.rows and 0 <= c < g.cols):
@@ -444,7 +529,8 @@ class AgentCore:
         x0, y0, x1, y1 = self.scenario.field.bounds
         # the field's edge: not a wall, but not to be crossed; exact, so it gets the cell's worth of margin back
         border = min(x - x0, x1 - x, y - y0, y1 - y) + self.profile.safety_margin_m - 0.005
-        return float(min(self._edt[r, c], border))
+        keep = min((math.hypot(x - mx, y - my) for mx, my in self.mines), default=math.inf)
+        return float(min(self._edt[r, c], border, keep - self.profile.keepout_radius_m))
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
         """Stop the motion that would bring the body into contact with an obstacle or a known mine's keep-out
@@ -727,6 +813,11 @@ class AgentCore:
         self.on_known_mine(mx, my)
         self.backoff = (mx, my)
         self.backoff_ticks = 0
+        if not (self.legs and self.legs[0].own_look):
+            # passed over again only if found driving straight ahead: the pass again retraces the body's way
+            # (found on a turn, h swept sideways to the mine over ground the body never took)
+            straight = o.u_mps > 0.02 and abs(o.w_radps) < 0.2
+            self.found = Found(mx, my, o.phi, o.distance_m, o.h) if straight else None
         return True
 
     def _yield_to_others(self) -> bool:
@@ -836,8 +927,14 @@ class AgentCore:
                     # the look saw metal: that is its answer (the coordinator fuses it); going on would only
                     # bring the body nearer the mine
                     events.append("the look found metal: done looking")
-                    self.legs.clear()
+                    self.found = None
+                    if self.legs[0].own_look:
+                        self._end_own_look(events)
+                    else:
+                        self.legs.clear()
                     self._maybe_finish(events)
+                elif self.backoff is None and self._start_own_look(events):
+                    pass
                 elif self.backoff is None and self.legs and not self._detour(self.legs[0], events):
                     self._drop_leg(events)
                 if self.legs and self.legs[0].track is not None and self.backoff is None:
@@ -906,6 +1003,12 @@ class AgentCore:
         assert self.backoff is not None
         mx, my = self.backoff
         o = self.odom
+        f = self.found
+        if f is not None:  # how far h got along the heading it found the mine on (the body coasts on a little)
+            c, s_ = math.cos(f.heading), math.sin(f.heading)
+            hx, hy = o.h
+            if (hx - f.reach_h[0]) * c + (hy - f.reach_h[1]) * s_ > 0:
+                f.reach_h = (hx, hy)
         clear = self.grid.inflation_m + self.profile.keepout_radius_m + 2 * self.grid.cell_m
         self.backoff_ticks += 1
         if math.hypot(o.x - mx, o.y - my) >= clear or self.backoff_ticks > 40:
@@ -920,7 +1023,10 @@ class AgentCore:
         return u, w
 
     def _drop_leg(self, events: list[str]) -> None:
-        if self.legs:
+        if self.legs and self.legs[0].own_look:  # the second look cannot be taken: left to the fleet
+            events.append("the second look cannot be taken: left to the fleet")
+            self._end_own_look(events)
+        elif self.legs:
             leg = self.legs.popleft()
             if self.task is not None and self.task.kind in ("navigate", "explore", "home") and not self.legs:
                 self.gave_up = True  # the goal's own leg: the goal is not reached
@@ -996,12 +1102,19 @@ class AgentCore:
                 if leg.fast is None or (self.tick % 10 == 0):
                     leg.fast = self._over_swept(leg)
                 # over ground not swept, a mine can enter the footprint from its side (the ground beside a
-                # transit was not swept as a neighbouring lane's is): the side-lead speed
-                speed = self.profile.path_vmax_mps if leg.fast else min(leg.speed_mps, self.side_safe_speed)
+                # transit was not swept as a neighbouring lane's is): the side-lead speed. Over swept ground,
+                # the mine-safe speed, not the controller's full speed: one pass misses 1 mine in 10, and a
+                # detection on the transit must still stop the body short of it (two run-overs in 50 runs of
+                # tests/unit/test_agent_core.py came from transits at 0.2 m/s over a mine the lane had missed)
+                speed = self.safe_speed if leg.fast else min(leg.speed_mps, self.side_safe_speed)
             speed = min(speed, self._ramp_down(leg))
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=speed, tolerance_m=tol)
             leg.progress_m = out.progress_m
+            if (out.done or (out.at_end and out.error_m <= tol)) and leg.dwell_ticks > 0:
+                leg.dwell_ticks -= 1
+                leg.progress_m = leg.track.length_m
+                return 0.0, 0.0, 0.0, 0.0, 0.0, started
             if out.done or (out.at_end and out.error_m <= tol):
                 if leg.end_heading is not None or leg.hops:
                     leg.progress_m = leg.track.length_m
@@ -1009,6 +1122,10 @@ class AgentCore:
                 self.legs.popleft()
                 if leg.kind == "lane" and (not self.legs or self.legs[0].lane != leg.lane):
                     self.lanes_done += 1
+                if leg.kind == "scan" and leg.own_look and self.found is not None:
+                    # back off again (the body stands within the keep-out): then come again, or go on round it
+                    self.backoff, self.backoff_ticks = (self.found.x, self.found.y), 0
+                    return 0.0, 0.0, 0.0, 0.0, 0.0, started
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
         return 0.0, 0.0, 0.0, 0.0, 0.0, started

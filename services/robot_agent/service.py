@@ -12,11 +12,24 @@ from pathlib import Path
 from services.robot_agent.agent import AgentCore
 from services.robot_agent.links import Link, open_link
 from services.robot_agent.outbox import Outbox
+from services.robot_agent.track import SweptRecorder
 from shared.bus import Bus, ZenohOptions
-from shared.messages import Detection, DetectionAck, Event, MapUpdate, PathMsg, Pose, Task, Telemetry
+from shared.messages import (
+    Detection,
+    DetectionAck,
+    Event,
+    MapUpdate,
+    PathMsg,
+    Pose,
+    SweptTrack,
+    Task,
+    Telemetry,
+)
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.agent")
+TRACK_RECENT_S = 6.0  # wall seconds of swept ground always kept: longer than the zenoh lease (2 s in the field
+# config, 10 s by default would need more) plus a re-send
 
 
 class AgentService:
@@ -48,7 +61,19 @@ class AgentService:
         bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
         bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
         bus.subscribe(k.map_update, MapUpdate, self._on_map)
+        self.track = SweptRecorder(self.profile.detector_offset_m, recent_s=TRACK_RECENT_S)
+        bus.watch(k.alive("coordinator"), self._on_coordinator)
         bus.token(k.alive_robot(robot_id))
+
+    def _on_coordinator(self, key: str, up: bool) -> None:
+        """The coordinator's token: while it is gone, the ground swept is kept, and sent when it is back."""
+        with self.lock:
+            segments = self.track.set_listener(up)
+            stamp = self.core.stamp_s
+        if segments:
+            log.info("%s: the coordinator is back: sending %d segments swept meanwhile", self.robot, len(segments))
+            self.bus.put(self.keys.robot(self.robot, "track"),
+                         SweptTrack(robot=self.robot, stamp_s=max(stamp, 0.0), segments=tuple(segments)))
 
     # -- bus events -------------------------------------------------------------------------------------------
     def _on_task(self, task: Task, key: str) -> None:
@@ -90,6 +115,7 @@ class AgentService:
                 status = self.core.status(len(self.outbox) + len(res.detections))
             o = self.core.odom
             task_id = self.core.task.task_id if self.core.task else ""
+            self.track.on_pose(res.pose, self.last_tick_wall)
         self.link.send(res.command)  # first: the robot waits for it
         self.outbox.save_pose(o.x, o.y, o.phi, o.distance_m, task_id)
         k = self.keys

@@ -1,12 +1,18 @@
 """N seeded fault runs across the netns hosts with the field config, and the figure for the README.
 
     sudo .venv/bin/python -m tests.system.fault_runs --runs 20 --out deploy/fault-runs
-Run k uses simulator seed k and fault k % 4: a 10 s partition of a robot host mid-sweep, 50 ms delay with 30 %
-loss on both robot links, kill -9 of a router (rob1, rob2, sim, base in turn) or kill -9 and restart of the
-coordinator. Each run records whether the mission completed and how many detections were seen on the bus,
-acknowledged, fused by the coordinator and left in the agents' outboxes. Writes fault-runs.json and
-fault-runs.png into --out. A mission takes about 30 s here, so 20 runs take about 12 minutes: more than the
-system suite's budget, which runs one mission per fault kind (tests/system/test_field_mission.py).
+Run k uses simulator seed k and fault k % 5:
+- partition: the base station cut from the field for PARTITION_S mid-sweep (the robot hosts keep their link to
+  the simulator host, which stands in for each robot's own serial link: the agents sweep on);
+- host-cut: one robot host's link cut for PARTITION_S (its radio and, here, its robot: the robot's watchdog
+  stops it, its agent waits for telemetry);
+- loss30: 50 ms delay and 30 % loss on the base station's link, the radio every robot talks to it over, for the
+  whole mission;
+- router-kill: kill -9 of a router (rob1, rob2, sim, base in turn), restarted at once (systemd's Restart=always);
+- coordinator-kill: kill -9 of the coordinator, restarted on the same database.
+Each run records whether the mission completed and how many detections were seen on the bus, acknowledged,
+fused by the coordinator and left in the agents' outboxes. Writes fault-runs.json and fault-runs.png into --out.
+tests/system/test_field_mission.py runs these runs in the system suite (`make test`).
 """
 
 from __future__ import annotations
@@ -19,16 +25,38 @@ import uuid
 from pathlib import Path
 
 from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
-from tests.system.test_field_mission import PLACEMENT, SCENARIO
 
-FAULTS = ("partition", "loss30", "router-kill", "coordinator-kill")
+PLACEMENT = {"r1": "rob1", "r2": "rob2"}
+SCENARIO = """
+name = "field-sweep"
+[field]
+width = 0.6
+height = 0.4
+[[mines]]
+x = 0.2
+y = 0.15
+[[mines]]
+x = 0.45
+y = 0.3
+[[robots]]
+id = "r1"
+start = [0.05, 0.05, 0.0]
+[[robots]]
+id = "r2"
+start = [0.05, 0.35, 0.0]
+[mission]
+kind = "sweep"
+planner = "astar"
+"""
+
+FAULTS = ("partition", "host-cut", "loss30", "router-kill", "coordinator-kill")
 ROUTER_ORDER = ("rob1", "rob2", "sim", "base")
 PARTITION_S = 10.0
 UNDER_WAY_COVERAGE = 0.2
 
 
-def one_run(k: int, work: Path, *, mission_s: float) -> dict:
-    fault = FAULTS[k % len(FAULTS)]
+def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, target: str | None = None) -> dict:
+    fault = fault or FAULTS[k % len(FAULTS)]
     scenario = work / "scenario.toml"
     scenario.write_text(SCENARIO)
     topo = Topology(f"f{uuid.uuid4().hex[:6]}", work)
@@ -39,20 +67,19 @@ def one_run(k: int, work: Path, *, mission_s: float) -> dict:
         topo.create()
         if fault == "loss30":
             topo.start_router("base")
-            for host in ("rob1", "rob2"):
-                sh(NETNS / "impair.sh", topo.prefix, host, "50", "30", str(k))
+            sh(NETNS / "impair.sh", topo.prefix, "base", "50", "30", str(k))
         m.start()
         assert m.watch is not None
         if fault != "loss30":
             m.watch.wait(lambda e: e.get("state", {}).get("coverage", 0.0) > UNDER_WAY_COVERAGE, mission_s)
-        if fault == "partition":
-            host = ("rob1", "rob2")[k // len(FAULTS) % 2]
+        if fault in ("partition", "host-cut"):
+            host = target or ("base" if fault == "partition" else ("rob1", "rob2")[k // len(FAULTS) % 2])
             topo.cut(host)
             time.sleep(PARTITION_S)  # the partition's length is the fault itself
             topo.heal(host)
             out["target"] = host
         elif fault == "router-kill":
-            host = ROUTER_ORDER[k // len(FAULTS) % len(ROUTER_ORDER)]
+            host = target or ROUTER_ORDER[k // len(FAULTS) % len(ROUTER_ORDER)]
             topo.routers[host].kill9()
             topo.start_router(host)
             out["target"] = host

@@ -3,8 +3,8 @@
     netns_watch.py CONFIG ENDPOINT FLEET
 Prints JSON lines with "t" (CLOCK_MONOTONIC): {"ready"}, one {"state": ...} per MissionState,
 {"detection": [robot, seq]} the first time a detection is seen on the bus, {"ack": [robot, seq]} per
-acknowledgement, {"alive": key, "up": bool} per liveliness change, and {"map": {"mines": N, ...}} per map
-update. Runs until stdin closes or SIGTERM.
+acknowledgement, {"alive": key, "up": bool} per liveliness change, {"map": {"mines": N, ...}} per map
+update, and {"event": {"kind", "text", "robot"}} per coordinator event. Runs until stdin closes or SIGTERM.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from shared.bus import Bus, ZenohOptions  # noqa: E402
-from shared.messages import Detection, DetectionAck, MapUpdate, MissionState  # noqa: E402
+from shared.messages import Detection, DetectionAck, Event, MapUpdate, MissionState  # noqa: E402
 
 lock = threading.Lock()
 
@@ -62,6 +62,13 @@ def main(argv: list[str]) -> int:
             k.map_update,
             MapUpdate,
             lambda m, key: emit(map={"mines": len(m.mines), "coverage": m.coverage, "stamp_s": m.stamp_s}),
+        )
+        bus.subscribe(
+            k.event,
+            Event,
+            lambda e, key: emit(event={"kind": e.kind, "text": e.text, "robot": e.robot})
+            if e.source == "coordinator"
+            else None,
         )
         bus.watch(k.alive_all, lambda key, up: emit(alive=key, up=up))
         emit(ready=True)

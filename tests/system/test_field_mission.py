@@ -9,6 +9,7 @@ detections seen.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -18,37 +19,12 @@ from pathlib import Path
 
 import pytest
 
+from tests.system.fault_runs import FAULTS, PLACEMENT, SCENARIO, figure, one_run
 from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
 
-# Not part of `make test` yet: these missions across hosts under faults do not pass reliably (the coordinator may
-# end a mission while a partitioned robot still holds detections; agents can livelock in this small field).
-# `make test-faults` runs them; they fail honestly instead of being marked expected-to-fail.
-pytestmark = [pytest.mark.timeout(400), pytest.mark.faults]
+# In `make test` (the system suite); `make test-faults` runs this file alone.
+pytestmark = [pytest.mark.timeout(400)]
 MISSION_S = float(os.environ.get("SWARM_SYSTEM_MISSION_S", "150"))  # a loaded 2-core CI machine is slow
-PLACEMENT = {"r1": "rob1", "r2": "rob2"}
-SCENARIO = """
-name = "field-sweep"
-[field]
-width = 0.6
-height = 0.4
-[[mines]]
-x = 0.2
-y = 0.15
-[[mines]]
-x = 0.45
-y = 0.3
-[[robots]]
-id = "r1"
-start = [0.05, 0.05, 0.0]
-[[robots]]
-id = "r2"
-start = [0.05, 0.35, 0.0]
-[mission]
-kind = "sweep"
-planner = "astar"
-"""
-
-
 @pytest.fixture
 def mission(tmp_path: Path) -> Iterator[FieldMission]:
     for tool in ("ip", "bridge", "tc"):
@@ -96,8 +72,22 @@ def test_partition_of_the_base_station_mid_sweep(mission: FieldMission) -> None:
     healed_at = mission.topo.heal("base")
     state = mission.wait_done(MISSION_S)
     _nothing_lost_or_doubled(mission, state)
-    during = [e for e in mission.watch.events if "detection" in e and cut_at < e["t"] < healed_at]
+    events = mission.watch.events
+    during = [e for e in events if "detection" in e and cut_at < e["t"] < healed_at]
     assert not during, "the watcher is on the base station: it cannot have seen detections during the cut"
+    # the policy: a robot's work goes back to the pool only once its lease has expired (robot_lost), and a robot
+    # back with its package untaken goes on with the same task; what it swept meanwhile comes as a track
+    coord = [(e["t"], e["event"]) for e in events if "event" in e]
+    lost = {ev["robot"]: t for t, ev in coord if ev["kind"] == "robot_lost" and cut_at <= t}
+    assert lost, "the coordinator never noticed the partition"
+    for robot, t_lost in lost.items():
+        early = [ev["text"] for t, ev in coord if ev["kind"] == "task_assigned" and cut_at <= t < t_lost
+                 and ev["robot"] != robot]
+        assert not early, f"work handed out before {robot}'s lease expired: {early}"
+    back = [ev["text"] for t, ev in coord if "goes on with task" in ev["text"] and t >= healed_at]
+    tracks = [ev["text"] for t, ev in coord if ev["kind"] == "track" and t >= healed_at]
+    print(f"\nback to their tasks: {back}\ntracks: {tracks}")
+    assert tracks, "no robot handed over the ground it swept during the partition"
 
 
 @pytest.mark.parametrize("loss_pct", [10, 30])
@@ -147,3 +137,30 @@ def test_coordinator_kill_9_and_restart_across_hosts(mission: FieldMission) -> N
     mission.services["coordinator"] = coord.restart()
     state = mission.wait_done(MISSION_S)
     _nothing_lost_or_doubled(mission, state)
+
+
+FAULT_RUNS = int(os.environ.get("SWARM_FAULT_RUNS", "20"))
+COMPLETE_COVERAGE = 0.95  # a mission that ended short of this did not complete (its target is 0.99)
+
+
+@pytest.mark.timeout(60 * FAULT_RUNS)
+def test_seeded_fault_runs_all_complete_with_every_detection_delivered_once(tmp_path: Path) -> None:
+    """The README's figure: FAULT_RUNS missions across the hosts, seed k and fault k % 5 (a partition of the
+    base station, a robot host cut, 30 % loss with 50 ms on the base station's link, a router killed, the
+    coordinator killed), each completing with nothing lost or doubled."""
+    runs = []
+    for k in range(FAULT_RUNS):
+        work = tmp_path / f"run-{k}"
+        work.mkdir()
+        r = one_run(k, work, mission_s=MISSION_S)
+        print(json.dumps(r), flush=True)
+        runs.append(r)
+    (tmp_path / "fault-runs.json").write_text(json.dumps(runs, indent=1))
+    figure(runs, tmp_path / "fault-runs.png")
+    kinds = {f: sum(1 for r in runs if r["fault"] == f) for f in FAULTS}
+    done = [r for r in runs if r["completed"] and r.get("coverage", 0.0) >= COMPLETE_COVERAGE]
+    clean = [r for r in done if r["nothing_lost"]]
+    print(f"\n{len(runs)} fault runs {kinds}: {len(done)} completed, {len(clean)} with every detection delivered "
+          f"once ({sum(r['seen'] for r in runs)} detections); figure in {tmp_path}")
+    bad = [r for r in runs if r not in clean]
+    assert not bad, f"{len(bad)} of {len(runs)} fault runs lost something or did not complete: {bad[:3]}"

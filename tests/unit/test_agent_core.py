@@ -341,6 +341,56 @@ def test_minefield_no_run_over_of_a_detected_mine_in_50_runs(kind):
     )
 
 
+ONE_MINE = """
+name = "one-mine"
+[field]
+width = 0.9
+height = 0.4
+[[mines]]
+x = %f
+y = %f
+[[robots]]
+id = "r1"
+start = [0.1, 0.2, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+def test_a_mine_found_on_a_lane_is_passed_over_again_no_nearer_than_the_first_stop():
+    """The robot backs off a mine it has just found and passes over it again the same way, up to where its body
+    stopped the first time less a margin: the second detection is a second look for the fleet, and the body
+    never gets nearer the mine than at the first stop."""
+    seen_again = missed_twice = first_misses = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        mine = (0.5 + rng.uniform(-0.02, 0.02), 0.2 + rng.uniform(-0.02, 0.02))
+        sc = scenario(ONE_MINE % mine)
+        task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.25, 0.2, 0.75, 0.2),))
+        run = drive(sc, [task], seed=seed, max_ticks=500, record=True)
+        near = [(t, d) for t, d in run.detections["r1"] if d.kind == "metal"
+                and math.hypot(d.x - mine[0], d.y - mine[1]) < 0.04]
+        if not near:
+            first_misses += 1  # the first pass missed it (pd 0.9; the body, wider than the swath, runs over it)
+            continue
+        t1 = near[0][0]
+        assert not run.known_run_overs and not run.unknown_run_overs, f"seed {seed}: {run.sim.contacts()}"
+        gap = [math.hypot(tr["r1"][0] - mine[0], tr["r1"][1] - mine[1]) for tr in run.truth]
+        first_stop = min(gap[t1 : t1 + 8])
+        after = min(gap[t1 + 8 :])
+        assert after >= first_stop - 0.003, f"seed {seed}: the body came {first_stop - after:.4f} m nearer"
+        if len(near) >= 2:
+            seen_again += 1
+            # the same candidate for the fleet: within the mine map's match radius (2 footprint radii)
+            assert math.hypot(near[1][1].x - near[0][1].x, near[1][1].y - near[0][1].y) < 0.05
+        else:
+            assert "passed over it again and saw nothing" in run.events["r1"], run.events["r1"]
+            missed_twice += 1
+        assert run.agents["r1"].state != "moving", f"seed {seed}: still moving after {run.ticks} ticks"
+    print(f"\n{20 - first_misses} mines found, {seen_again} seen again, {missed_twice} missed by both passes again")
+    assert seen_again >= 0.8 * (20 - first_misses)
+
+
 # ----------------------------------------------------------------------------------------------------------
 # two robots meeting: no collision, both arrive
 

@@ -124,9 +124,9 @@ def test_false_alarms_rejected_by_second_look():
 def test_two_robots_hitting_confirm_and_serialisation_round_trip():
     m = new_map()
     m.add_detection("r1", 1, "metal", 0.50, 0.50, heading_rad=0.0)
-    m.add_detection("r1", 2, "metal", 0.505, 0.50, heading_rad=0.1)  # same robot, same heading: same look
     (rec,) = m.mine_records()
-    assert rec.status == "candidate" and rec.hits == 2
+    assert rec.status == "candidate" and rec.hits == 1  # one look never confirms
+    m.add_detection("r1", 1, "metal", 0.50, 0.50, heading_rad=0.0)  # the same detection again: no new look
     m.add_detection("r2", 1, "metal", 0.51, 0.51, heading_rad=math.pi / 2)
     (rec,) = m.mine_records()
     assert isinstance(rec, MineRecord) and rec.status == "confirmed" and rec.probability > 0.95

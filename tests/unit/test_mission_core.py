@@ -8,7 +8,7 @@ import tomllib
 from services.coordinator.mission import Mission
 from services.coordinator.store import Store
 from shared.geometry import segment_point_distance
-from shared.messages import Pose
+from shared.messages import Pose, Status, SweptTrack
 from shared.scenario import parse_scenario
 
 SCENARIO = """
@@ -80,3 +80,79 @@ def test_regions_allocation_gives_each_robot_its_own_region_and_survives_a_resta
     m2 = Mission(sc, Store(db))
     assert m2.alloc.regions == regions and m2.alloc.region_of_robot == owners
 
+
+
+def _started(tmp_path, name: str = "m.sqlite") -> Mission:
+    sc = parse_scenario(tomllib.loads(SCENARIO)).resolved()
+    m = Mission(sc, Store(tmp_path / name))
+    for rid in ("r1", "r2"):
+        m.on_alive(rid, True)
+    m.tick(0.0)
+    return m
+
+
+def test_a_robot_back_from_a_partition_goes_on_with_its_task_when_nobody_took_its_package(tmp_path):
+    """Lost (the lease expired) and back: its package was returned to the pool, but nobody took it meanwhile,
+    so it keeps it, with the same task (the agent, which swept on, takes it as a repeat); its status then says
+    the package is done, and it is done."""
+    m = _started(tmp_path)
+    task, pid = m.robots["r1"].task, m.alloc.held_by("r1")
+    assert task is not None and pid is not None
+    m.on_status(Status(robot="r2", stamp_s=1.0, state="moving", task_id=m.robots["r2"].task.task_id,
+                       task_state="active"))  # r2 busy: nobody to take r1's package
+    m.on_alive("r1", False)
+    assert m.alloc.held_by("r1") is None  # back in the pool (split round r1's body, which stands on it)
+    m.on_alive("r1", True)
+    assert m.robots["r1"].task == task and m.alloc.held_by("r1") == pid
+    assert any("goes on with task" in e.text for e in m.drain().events)
+    m.on_status(Status(robot="r1", stamp_s=30.0, state="done", task_id=task.task_id, task_state="done"))
+    assert m.alloc.state[pid] == "done"
+
+
+def test_a_robot_back_from_a_partition_gets_new_work_when_its_package_was_taken(tmp_path):
+    m = _started(tmp_path)
+    t1, p1 = m.robots["r1"].task, m.alloc.held_by("r1")
+    m.on_alive("r1", False)
+    r2 = m.robots["r2"]
+    parts = {p1, *m.alloc.replaced_by.get(p1, [])}  # r1's body, an obstacle now, split its package
+    # r2, done, takes work; sooner or later a part of r1's package (finish the others it gets first)
+    for _ in range(len(m.alloc.packages)):
+        m.on_status(Status(robot="r2", stamp_s=5.0, state="done", task_id=r2.task.task_id, task_state="done"))
+        if m.alloc.held_by("r2") in parts or r2.task is None or r2.task.kind != "sweep":
+            break
+    assert m.alloc.held_by("r2") in parts
+    m.on_alive("r1", True)
+    assert m.robots["r1"].task is not None and m.robots["r1"].task.task_id != t1.task_id
+    assert m.alloc.held_by("r1") != p1
+
+
+def test_ground_swept_out_of_reach_is_counted_when_the_track_comes(tmp_path):
+    m = _started(tmp_path)
+    before = m.cov.coverage()
+    segs = tuple((0.2 + 0.01 * i, 0.4, 0.21 + 0.01 * i, 0.4) for i in range(60))
+    n = m.on_track(SweptTrack(robot="r1", stamp_s=10.0, segments=segs))
+    assert n > 0 and m.cov.coverage() > before
+    x, y = 0.5, 0.4
+    c = m.cov
+    assert c.swept[int((y - c.origin[1]) / c.cell_m), int((x - c.origin[0]) / c.cell_m)]
+    # a jump (two points further apart than the pose gap) is not swept ground; an unknown robot's track is refused
+    far = m.on_track(SweptTrack(robot="r1", stamp_s=11.0, segments=((0.2, 0.2, 1.0, 0.2),)))
+    assert far == 0
+    assert m.on_track(SweptTrack(robot="r9", stamp_s=11.0, segments=segs)) == 0
+
+
+def test_coverage_gaps_wait_for_a_robot_lost_recently_and_not_for_ever(tmp_path):
+    """The packages are done but a robot went a moment ago (a partition, say): no gap round is spent and the
+    mission does not end while it may come back with its track and its detections; after LOST_GRACE_S of
+    mission time it is counted out and the others sweep the gaps."""
+    m = _started(tmp_path)
+    m.on_alive("r1", False)
+    for pid in list(m.alloc.packages):  # every package swept (by r2, say): only the gaps are left
+        if m.alloc.state[pid] in ("open", "assigned"):
+            m.alloc.state[pid] = "done"
+    m.robots["r2"].task = None
+    m.tick(1.0)
+    assert m.gap_rounds == 0 and not m.done
+    m.on_pose(Pose(robot="r2", tick=1, stamp_s=m.stamp_s + m.LOST_GRACE_S + 1.0, x=0.6, y=0.4, phi=0.0))
+    m.tick(2.0)
+    assert m.gap_rounds == 1 and m.robots["r2"].task is not None
