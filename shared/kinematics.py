@@ -57,7 +57,8 @@ class RobotProfile:
     confirm_margin_m: float = 0.005  # a look's half pass stops the body's front this short of the mine's nearest
     look_coast_m: float = 0.005  # and allows for this much coasting after the stop (ramp-down floor x stopping)
     own_look: bool = True  # a robot that finds a mine on a sweep backs off and passes over it again at once
-    own_look_passes: int = 2  # up to this many passes after the first, until one sees the metal again
+    own_look_passes: int = 3  # up to this many passes after the first, until one sees the metal again (three
+    # that see nothing bring a false alarm under the map's reject_p; two left it at 0.51-0.56)
     obstacle_report_range_m: float = 0.2  # range readings nearer than this become obstacles in the agent's map
     # (an echo may come from anywhere in the cone: the on-axis estimate is off by up to range * sin(cone / 2))
     obstacle_sample_radius_m: float = 0.015  # each such reading blocks a disc this big

@@ -51,6 +51,7 @@ class Leg:
     hops: deque | None = None  # a straight-hop transit: the hops still to go, each (h path, heading)
     full_path: np.ndarray | None = None  # the whole planned path of h (for the viewer)
     own_look: bool = False  # a leg of the second look the robot takes at a mine it has just found
+    turned: bool = False  # a look turning on the spot has turned: it stands still, then ends
     dwell_ticks: int = 0  # ticks to stand still at the end (a scan: the detector's reading of the last move
     # comes with the next telemetry, and the body coasts on for the stopping time)
 
@@ -65,6 +66,7 @@ class Found:
     distance_m: float  # the odometry's distance travelled then
     reach_h: tuple[float, float]  # the farthest point h got along that heading before backing off
     passes: int = 0  # passes over it since
+    turn: float = 0.0  # found turning on the spot: the turn's direction (+1 left, -1 right); 0 driving straight
 
 
 @dataclass
@@ -409,6 +411,26 @@ class AgentCore:
         self.legs.appendleft(Leg("scan", (ex, ey), path=pts, speed_mps=self.lane_speed, own_look=True,
                                   dwell_ticks=self.scan_dwell))
         events.append(f"pass {f.passes + 1} over the mine at ({f.x:.3f}, {f.y:.3f})")
+        return True
+
+    def _start_turn_look(self, f: Found, events: list[str]) -> bool:
+        """Found turning on the spot (h sweeps an arc round the body, which moves nowhere): turn back past where
+        the detector saw it, then forward past it again, each turn a pass of h over the mine with the body
+        standing where it stands; a turn that sees it again ends the look. Only on a sweep."""
+        if self.task is None or self.task.kind != "sweep" or not self.profile.own_look:
+            return False
+        hx, hy = self.odom.h
+        still = np.array([[hx, hy], [hx, hy]])
+        past = 0.35  # rad each side of the detection: 2.5 cm of h's arc, the footprint's radius
+        legs = [Leg("scan", (hx, hy), path=still, own_look=True, end_heading=f.heading - f.turn * past,
+                    dwell_ticks=self.scan_dwell),
+                Leg("scan", (hx, hy), path=still, own_look=True, end_heading=f.heading + f.turn * past,
+                    dwell_ticks=self.scan_dwell)]
+        f.passes = self.profile.own_look_passes
+        self.found = f
+        self.confirm_target = (f.x, f.y)
+        self.legs.extendleft(reversed(legs))
+        events.append(f"turning over the mine at ({f.x:.3f}, {f.y:.3f}) again")
         return True
 
     def _end_own_look(self, events: list[str]) -> None:
@@ -817,7 +839,11 @@ class AgentCore:
             # passed over again only if found driving straight ahead: the pass again retraces the body's way
             # (found on a turn, h swept sideways to the mine over ground the body never took)
             straight = o.u_mps > 0.02 and abs(o.w_radps) < 0.2
+            turning = abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3
             self.found = Found(mx, my, o.phi, o.distance_m, o.h) if straight else None
+            if turning and self._start_turn_look(Found(mx, my, o.phi, o.distance_m, o.h,
+                                                       turn=math.copysign(1.0, o.w_radps)), events):
+                self.backoff = None  # h swept onto it sideways: the body stays put and turns over it again
         return True
 
     def _yield_to_others(self) -> bool:
@@ -1092,7 +1118,20 @@ class AgentCore:
                 turn = self._turn_to(leg.end_heading)
                 if turn is not None:
                     return 0.0, turn, 0.0, 0.0, 0.0, started
+                if leg.kind == "scan" and leg.own_look:  # a look turning on the spot: dwell, then done
+                    leg.end_heading = None
+                    leg.turned = True
+                    continue
                 self.legs.popleft()
+                continue
+            if leg.turned:
+                if leg.dwell_ticks > 0:
+                    leg.dwell_ticks -= 1
+                    return 0.0, 0.0, 0.0, 0.0, 0.0, started
+                self.legs.popleft()
+                if self.found is not None and not (self.legs and self.legs[0].own_look):
+                    self.backoff, self.backoff_ticks = (self.found.x, self.found.y), 0  # then go on round it
+                    return 0.0, 0.0, 0.0, 0.0, 0.0, started
                 continue
             tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
             leg.progress_m = self._catch_up(leg)

@@ -391,6 +391,44 @@ def test_a_mine_found_on_a_lane_is_passed_over_again_no_nearer_than_the_first_st
     assert seen_again >= 0.8 * (20 - first_misses)
 
 
+TURN_MINE = """
+name = "turn-mine"
+[field]
+width = 0.7
+height = 0.7
+[[mines]]
+x = 0.3495
+y = 0.2495
+[[robots]]
+id = "r1"
+start = [0.3, 0.2, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+def test_a_mine_found_turning_on_the_spot_is_turned_over_again_with_the_body_standing_still():
+    """The lane starts with a quarter turn on the spot, whose arc of h crosses a mine: the robot turns back over
+    it and forward again (each turn a pass of h, the body moving nowhere) before it backs off."""
+    seen_again = 0
+    for seed in range(10):
+        sc = scenario(TURN_MINE)
+        task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.3, 0.27, 0.3, 0.6),))
+        run = drive(sc, [task], seed=seed, max_ticks=300, record=True)
+        ev = run.events["r1"]
+        if not any(e.startswith("metal at") for e in ev):
+            continue  # the detector missed it on the first turn (pd 0.9)
+        assert "turning over the mine at" in " ".join(ev), ev[:6]
+        assert not run.known_run_overs and not run.unknown_run_overs, run.sim.contacts()
+        metal = [t for t, d in run.detections["r1"] if d.kind == "metal"]
+        # from the first detection to the end of the turns the centre stands still (then it backs off)
+        t_end = next((t for t, c in enumerate(run.commands) if t > metal[0] and c["r1"][0] != 0.0), len(run.truth))
+        drift = max(math.hypot(tr["r1"][0] - 0.3, tr["r1"][1] - 0.2) for tr in run.truth[metal[0]:t_end])
+        assert drift < 0.003, f"seed {seed}: the body moved {drift:.4f} m during the turns"
+        seen_again += len(metal) > 1
+    assert seen_again >= 6
+
+
 # ----------------------------------------------------------------------------------------------------------
 # two robots meeting: no collision, both arrive
 
