@@ -683,8 +683,8 @@ class AgentCore:
         return np.column_stack([x - a * np.cos(beta), y - a * np.sin(beta)])
 
     def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
-        if leg.track is None:
-            return False
+        if leg.track is None or leg.track.length_m < 1e-6:
+            return False  # not started, or a turn on the spot (a look turning over a mine): nothing ahead
         tr = leg.track
         s = np.arange(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m) + 1e-9, 0.01)
         pts = self._centres(tr, s)
