@@ -58,7 +58,8 @@ class RobotState:
     parked: bool = False  # sent home for want of work
     park_goal: tuple[float, float] | None = None  # where it was sent to park
     lost_task: tuple[Task, int] | None = None  # the sweep task (and package) it had when it went
-    lost_at: float | None = None  # mission time its token went (None: alive, or never seen)
+    lost_at: float | None = None  # mission time of the first report from any robot after its token went
+    lost_pending: bool = False  # gone, and nobody has reported since (its grace has not started)
     sigma_m: float = 0.0  # its odometry's own uncertainty, from its last pose
 
 
@@ -82,7 +83,9 @@ def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
 
 class Mission:
     RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
-    LOST_GRACE_S = 60.0  # mission seconds the coverage gaps wait for a lost robot to come back (a partition)
+    LOST_GRACE_S = 300.0  # mission seconds the coverage gaps wait for a lost robot to come back, counted from
+    # the first report of any robot after it went: a lockstep simulation runs on through a partition, and its
+    # first pose after one jumps by minutes (a robot host rejoined 13-24 s of wall time after a 30 s cut healed)
 
     def __init__(self, scenario: Scenario, store: Store):
         self.scenario = scenario.resolved()
@@ -210,7 +213,7 @@ class Mission:
         if rs.alive == up:
             return
         rs.alive = up
-        rs.lost_at = None if up else self.stamp_s
+        rs.lost_at, rs.lost_pending = None, not up
         if up:
             self._event("robot_joined", f"robot {robot} is alive", robot)
             self._body_back(robot)
@@ -303,6 +306,9 @@ class Mission:
         self.stamp_s = max(self.stamp_s, pose.stamp_s)
         hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
         rs.xy, rs.phi, rs.sigma_m = (pose.x, pose.y), pose.phi, pose.sigma_m
+        for other in self.robots.values():
+            if other.lost_pending:  # the first report since it went: its grace starts now
+                other.lost_pending, other.lost_at = False, self.stamp_s
         r = self.profile.detector_radius_m
         self.cov.on_pose(pose.robot, hx, hy, r, pose.sweeping)
         if pose.sweeping and not pose.metal and rs.last_h is not None:
@@ -633,12 +639,12 @@ class Mission:
         have been walling another in (its last place is an obstacle to the others' plans); gap rounds spent
         meanwhile would be wasted, and a mission ended then would end with its detections still in the
         robots' outboxes. A robot that stays away longer is counted out, and the others sweep the gaps."""
-        lost = [r for r in self.robots.values() if not r.alive and r.lost_at is not None]
+        lost = [r for r in self.robots.values() if not r.alive and (r.lost_pending or r.lost_at is not None)]
         if not lost:
             return False
         if not any(r.alive for r in self.robots.values()):
             return True
-        return any(self.stamp_s - r.lost_at < self.LOST_GRACE_S for r in lost)
+        return any(r.lost_pending or self.stamp_s - r.lost_at < self.LOST_GRACE_S for r in lost)
 
     def _finish(self) -> None:
         self.done = True

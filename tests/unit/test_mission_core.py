@@ -144,7 +144,7 @@ def test_ground_swept_out_of_reach_is_counted_when_the_track_comes(tmp_path):
 def test_coverage_gaps_wait_for_a_robot_lost_recently_and_not_for_ever(tmp_path):
     """The packages are done but a robot went a moment ago (a partition, say): no gap round is spent and the
     mission does not end while it may come back with its track and its detections; after LOST_GRACE_S of
-    mission time it is counted out and the others sweep the gaps."""
+    mission time (from the first report of any robot since) it is counted out and the others sweep the gaps."""
     m = _started(tmp_path)
     m.on_alive("r1", False)
     for pid in list(m.alloc.packages):  # every package swept (by r2, say): only the gaps are left
@@ -152,7 +152,11 @@ def test_coverage_gaps_wait_for_a_robot_lost_recently_and_not_for_ever(tmp_path)
             m.alloc.state[pid] = "done"
     m.robots["r2"].task = None
     m.tick(1.0)
-    assert m.gap_rounds == 0 and not m.done
-    m.on_pose(Pose(robot="r2", tick=1, stamp_s=m.stamp_s + m.LOST_GRACE_S + 1.0, x=0.6, y=0.4, phi=0.0))
+    assert m.gap_rounds == 0 and not m.done  # nobody has reported since r1 went: its grace has not started
+    # a lockstep simulation's mission time jumps after a partition: the grace counts from the first report
+    m.on_pose(Pose(robot="r2", tick=1, stamp_s=m.stamp_s + 10 * m.LOST_GRACE_S, x=0.6, y=0.4, phi=0.0))
     m.tick(2.0)
+    assert m.gap_rounds == 0 and not m.done
+    m.on_pose(Pose(robot="r2", tick=2, stamp_s=m.stamp_s + m.LOST_GRACE_S + 1.0, x=0.6, y=0.4, phi=0.0))
+    m.tick(3.0)
     assert m.gap_rounds == 1 and m.robots["r2"].task is not None
