@@ -231,21 +231,21 @@ class Allocator:
                 k = region.index(package_id)
                 region[k : k + 1] = [p.package_id for p in new]
 
-    def restore(self, package_id: int) -> bool:
+    def restore(self, package_id: int) -> list[int] | None:
         """Undo the splits of a package, if nothing it became has been given out: what it became is dropped
-        and it is open again (in its region's place). False, and nothing changed, otherwise."""
+        (the ids returned) and it is open again (in its region's place). None, and nothing changed, otherwise."""
         def leaves(k: int) -> list[int]:
             if k not in self.replaced_by:
                 return [k]
             return [v for c in self.replaced_by[k] for v in leaves(c)]
 
         if self.state.get(package_id) == "open":
-            return True
+            return []
         if package_id not in self.replaced_by:
-            return False
+            return None
         now = leaves(package_id)
         if any(self.state.get(k) != "open" for k in now):
-            return False
+            return None
         for k in now:
             self.state[k] = "dropped"
         for region in self.regions:
@@ -254,7 +254,7 @@ class Allocator:
                 region[at[0] : at[0] + 1] = [package_id]
                 region[:] = [k for k in region if k not in now]
         self.state[package_id] = "open"
-        return True
+        return now
 
     def take(self, robot: str, pid: int) -> None:
         """The robot holds this open package again (it came back with the task it had when it went)."""

@@ -561,6 +561,14 @@ def chain_packages(lanes: Sequence[Lane], *, first_id: int, max_length_m: float 
     return out
 
 
+def look_overshoot_m(p: LaneParams, uncertainty_m: float = 0.0) -> float:
+    """How far past the candidate a half pass may bring point h: the body's front then stops the margin short
+    of a mine `uncertainty_m` nearer than the candidate, after coasting (negative: h stops short of it). The
+    footprint reaches past the candidate by this plus its radius."""
+    return min(p.detector_radius_m,
+               p.detector_offset_m - p.body_radius_m - p.confirm_margin_m - p.look_coast_m - uncertainty_m)
+
+
 def confirm_lane(
     planner: LanePlanner,
     x: float,
@@ -580,8 +588,7 @@ def confirm_lane(
     p = planner.params
     length = approach_m if approach_m is not None else 2.0 * p.detector_radius_m + p.spacing_m
     dx, dy = math.cos(heading_rad), math.sin(heading_rad)
-    overshoot = min(p.detector_radius_m,
-                    p.detector_offset_m - p.body_radius_m - p.confirm_margin_m - p.look_coast_m - uncertainty_m)
+    overshoot = look_overshoot_m(p, uncertainty_m)
     t = np.linspace(-length, overshoot, max(2, int(math.ceil(abs(length + overshoot) / p.step_m)) + 1))
     hx, hy = x + t * dx, y + t * dy
     if not planner.h_feasible(hx, hy, dx, dy).all():

@@ -19,7 +19,14 @@ import numpy as np
 from services.coordinator.allocation import Allocator, balanced_groups, box_gap, package_box
 from services.coordinator.coverage import CoverageGrid
 from services.coordinator.fusion import DetectorModel, MineMap
-from services.coordinator.lanes import Lane, LaneParams, LanePlanner, WorkPackage, confirm_lane
+from services.coordinator.lanes import (
+    Lane,
+    LaneParams,
+    LanePlanner,
+    WorkPackage,
+    confirm_lane,
+    look_overshoot_m,
+)
 from services.coordinator.store import PackageRow, Store
 from shared.geometry import Circle
 from shared.kinematics import point_h
@@ -246,10 +253,10 @@ class Mission:
             return
         task, pid = lost
         # its body, an obstacle while it was gone, may have split its own package: undone if nobody took a part
-        was = {k for k, v in self.alloc.state.items() if v == "open"}
-        if not self.alloc.restore(pid):
+        dropped = self.alloc.restore(pid)
+        if dropped is None:
             return
-        for k in was - {k for k, v in self.alloc.state.items() if v == "open"}:
+        for k in dropped:
             self.store.set_package(k, "dropped", None)
         self.alloc.take(rs.robot, pid)
         self.store.set_package(pid, "assigned", rs.robot)
@@ -550,9 +557,7 @@ class Mission:
         # and the candidate stays reported (its finder's own passes are the look that counts, agent.py)
         fleet_sigma = max((r.sigma_m for r in self.robots.values()), default=0.0)
         u = self.profile.detector_radius_m + 2.0 * (rs.sigma_m + fleet_sigma)
-        p = self.lanes.params
-        reach = p.detector_radius_m + min(p.detector_radius_m, p.detector_offset_m - p.body_radius_m
-                                          - p.confirm_margin_m - p.look_coast_m - u)
+        reach = self.lanes.params.detector_radius_m + look_overshoot_m(self.lanes.params, u)
         if reach < 0.005:
             self._event("look_skipped", f"candidate {c.mine_id}: a look by {rs.robot} would stop its footprint "
                         f"short of it (pose uncertainty {u - self.profile.detector_radius_m:.3f} m): not taken",

@@ -56,6 +56,11 @@ class Leg:
     # comes with the next telemetry, and the body coasts on for the stopping time)
 
 
+def _is_disc(shape, radius_m: float) -> bool:
+    """A disc the agent put in its grid with this radius (a mine's keep-out, a silent robot)."""
+    return isinstance(shape, Circle) and abs(shape.radius - radius_m) < 1e-9
+
+
 @dataclass
 class Found:
     """A mine this robot has just found on a sweep, while it looks at it again (`AgentCore._start_own_look`)."""
@@ -247,8 +252,7 @@ class AgentCore:
     def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float) -> None:
         """The planning grid without the discs of this radius at these points (a lifted keep-out, a robot back)."""
         def lifted(s) -> bool:
-            return isinstance(s, Circle) and abs(s.radius - radius_m) < 1e-9 and any(
-                math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
+            return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
 
         kept = [s for s in self.grid.shapes if not lifted(s)]
         g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
@@ -433,6 +437,12 @@ class AgentCore:
         events.append(f"turning over the mine at ({f.x:.3f}, {f.y:.3f}) again")
         return True
 
+    def _back_off_again(self) -> None:
+        """A pass over the mine being looked at ended without metal: back off (the body stands within its
+        keep-out's margin) before the next pass, or before going on round it."""
+        assert self.found is not None
+        self.backoff, self.backoff_ticks = (self.found.x, self.found.y), 0
+
     def _end_own_look(self, events: list[str]) -> None:
         """The own look is over: the mine is a keep-out again; the sweep goes on round it."""
         self._restore_keepout()
@@ -539,8 +549,7 @@ class AgentCore:
         held such a robot for good."""
         g = self.grid
         if self._edt_version != g.version:
-            r_k = self.profile.keepout_radius_m
-            kept = [sh for sh in g.shapes if not (isinstance(sh, Circle) and abs(sh.radius - r_k) < 1e-9)]
+            kept = [sh for sh in g.shapes if not _is_disc(sh, self.profile.keepout_radius_m)]
             occ = OccupancyGrid.from_shapes(g.bounds, g.cell_m, kept, 0.0).occupied if kept else None
             self._edt = (ndimage.distance_transform_edt(~occ) * g.cell_m if occ is not None and occ.any()
                          else np.full(g.shape, np.inf))
@@ -838,12 +847,12 @@ class AgentCore:
         if not (self.legs and self.legs[0].own_look):
             # passed over again only if found driving straight ahead: the pass again retraces the body's way
             # (found on a turn, h swept sideways to the mine over ground the body never took)
-            straight = o.u_mps > 0.02 and abs(o.w_radps) < 0.2
-            turning = abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3
-            self.found = Found(mx, my, o.phi, o.distance_m, o.h) if straight else None
-            if turning and self._start_turn_look(Found(mx, my, o.phi, o.distance_m, o.h,
-                                                       turn=math.copysign(1.0, o.w_radps)), events):
-                self.backoff = None  # h swept onto it sideways: the body stays put and turns over it again
+            f = Found(mx, my, o.phi, o.distance_m, o.h)
+            self.found = f if o.u_mps > 0.02 and abs(o.w_radps) < 0.2 else None  # straight ahead
+            if abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3:  # turning on the spot
+                f.turn = math.copysign(1.0, o.w_radps)
+                if self._start_turn_look(f, events):
+                    self.backoff = None  # h swept onto it sideways: the body stays put and turns over it again
         return True
 
     def _yield_to_others(self) -> bool:
@@ -1130,7 +1139,7 @@ class AgentCore:
                     return 0.0, 0.0, 0.0, 0.0, 0.0, started
                 self.legs.popleft()
                 if self.found is not None and not (self.legs and self.legs[0].own_look):
-                    self.backoff, self.backoff_ticks = (self.found.x, self.found.y), 0  # then go on round it
+                    self._back_off_again()  # then go on round it
                     return 0.0, 0.0, 0.0, 0.0, 0.0, started
                 continue
             tol = self.scenario.mission.goal_tolerance_m if leg.kind == "transit" and len(self.legs) == 1 else 0.01
@@ -1162,8 +1171,7 @@ class AgentCore:
                 if leg.kind == "lane" and (not self.legs or self.legs[0].lane != leg.lane):
                     self.lanes_done += 1
                 if leg.kind == "scan" and leg.own_look and self.found is not None:
-                    # back off again (the body stands within the keep-out): then come again, or go on round it
-                    self.backoff, self.backoff_ticks = (self.found.x, self.found.y), 0
+                    self._back_off_again()  # then come again, or go on round it
                     return 0.0, 0.0, 0.0, 0.0, 0.0, started
                 continue
             return out.u_mps, out.w_radps, out.gain, out.error_xy[0], out.error_xy[1], started
