@@ -68,6 +68,9 @@ class RobotState:
     lost_at: float | None = None  # mission time of the first report from any robot after its token went
     lost_pending: bool = False  # gone, and nobody has reported since (its grace has not started)
     sigma_m: float = 0.0  # its odometry's own uncertainty, from its last pose
+    token: bool = False  # its liveliness token is present
+    heard_since: float | None = None  # wall time of the first pose heard while its token is gone
+    heard_wall: float | None = None  # wall time of its last pose (when the service gives one)
 
 
 @dataclass
@@ -90,6 +93,12 @@ def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
 
 class Mission:
     RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
+    HEARD_ALIVE_S = 1.0  # wall seconds of poses that make a robot without its token alive
+    SILENT_S = 2.0  # wall seconds without a pose that make a robot alive without its token lost
+    GAP_ROUNDS = 3  # gap rounds that sweep something; after that the gaps left are taken as unreachable
+    GAP_PROGRESS = 0.002  # a gap round that raised coverage by less than this swept nothing: it does not count,
+    GAP_RETRY_S = 30.0  # and the next comes no sooner than this (mission seconds: a walled-in robot gets out,
+    MAX_FUTILE_ROUNDS = 5  # a lost one comes back), at most this many times
     LOST_GRACE_S = 300.0  # mission seconds the coverage gaps wait for a lost robot to come back, counted from
     # the first report of any robot after it went: a lockstep simulation runs on through a partition, and its
     # first pose after one jumps by minutes (a robot host rejoined 13-24 s of wall time after a 30 s cut healed)
@@ -115,6 +124,8 @@ class Mission:
         self.alloc = Allocator(cost_fn=travel_cost)
         self.map = MineMap(self.bounds, self.cell, DetectorModel.from_profile(self.profile))
         self.gap_rounds = 0
+        self.futile_rounds = 0
+        self.gap_mark: tuple[float, float] | None = None  # (coverage, mission time) when the last round began
         self.phase = "work"
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
         self._lost_bodies: dict[str, tuple[float, float, float]] = {}  # robots gone mid-sweep, where they stand
@@ -156,6 +167,8 @@ class Mission:
         meta = snap.meta
         self.task_counter = int(meta.get("task_counter", 0))
         self.gap_rounds = int(meta.get("gap_rounds", 0))
+        self.futile_rounds = int(meta.get("futile_rounds", 0))
+        self.gap_mark = tuple(meta["gap_mark"]) if meta.get("gap_mark") else None
         self.phase = meta.get("phase", "work")
         self.looks = {int(k): v for k, v in meta.get("looks", {}).items()}
         reach = self.lanes.reachable_mask() if self.kind == "sweep" else self._free_mask()
@@ -204,6 +217,8 @@ class Mission:
             self.store.put_blob("minemap", self.map.to_bytes())
             self.store.put_meta("task_counter", self.task_counter)
             self.store.put_meta("gap_rounds", self.gap_rounds)
+            self.store.put_meta("futile_rounds", self.futile_rounds)
+            self.store.put_meta("gap_mark", list(self.gap_mark) if self.gap_mark else None)
             self.store.put_meta("phase", self.phase)
             self.store.put_meta("looks", {str(k): v for k, v in self.looks.items()})
             self.store.put_meta("done", self.done)
@@ -217,10 +232,15 @@ class Mission:
         if rs is None:
             log.warning("unknown robot %s: not in the scenario, ignored", robot)
             return
+        rs.token = up
+        self._set_alive(rs, up)
+
+    def _set_alive(self, rs: RobotState, up: bool) -> None:
+        robot = rs.robot
         if rs.alive == up:
             return
         rs.alive = up
-        rs.lost_at, rs.lost_pending = None, not up
+        rs.lost_at, rs.lost_pending, rs.heard_since = None, not up, None
         if up:
             self._event("robot_joined", f"robot {robot} is alive", robot)
             self._body_back(robot)
@@ -306,11 +326,15 @@ class Mission:
         elif st.task_state == "active":
             self.store.set_task_state(rs.task.task_id, "active", st.stamp_s)
 
-    def on_pose(self, pose: Pose) -> None:
+    def on_pose(self, pose: Pose, wall_s: float | None = None) -> None:
         rs = self.robots.get(pose.robot)
         if rs is None:
             return
         self.stamp_s = max(self.stamp_s, pose.stamp_s)
+        if wall_s is not None:
+            rs.heard_wall = wall_s
+            if not rs.alive and rs.heard_since is None:
+                rs.heard_since = wall_s
         hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
         rs.xy, rs.phi, rs.sigma_m = (pose.x, pose.y), pose.phi, pose.sigma_m
         for other in self.robots.values():
@@ -596,12 +620,31 @@ class Mission:
             base = base & ~self._beside_mines
         self.cov.set_free(base)
 
-    def _gap_work(self) -> bool:
-        """Coverage gaps become packages; True if some were made."""
+    def _gap_work(self) -> bool | None:
+        """Coverage gaps become packages; True if some were made, None if the next round must wait.
+
+        A round that swept nothing (a robot walled in by keep-outs and a lost robot's last place reports every
+        lane unreachable in a second) does not count toward GAP_ROUNDS: the next one waits GAP_RETRY_S of
+        mission time, for the world to change, at most MAX_FUTILE_ROUNDS times."""
+        mark = self.gap_mark
+        if (mark is not None and self.stamp_s - mark[1] < self.GAP_RETRY_S and self.futile_rounds
+                < self.MAX_FUTILE_ROUNDS and self.cov.coverage() - mark[0] < self.GAP_PROGRESS):
+            return None  # waiting to try again (before the costly refresh: this is asked every tick)
         self._refresh_free(mines=True)
-        if self.cov.coverage() >= self.scenario.mission.coverage_target or self.gap_rounds >= 3:
+        cov = self.cov.coverage()
+        if cov >= self.scenario.mission.coverage_target:
+            return False
+        if mark is not None and cov - mark[0] < self.GAP_PROGRESS:
+            if self.futile_rounds >= self.MAX_FUTILE_ROUNDS:
+                return False
+            self.futile_rounds += 1
+            self.gap_rounds -= 1
+            self._event("gaps_futile", f"coverage {cov:.3f}: the last gap round swept nothing; trying again "
+                        f"({self.futile_rounds} of {self.MAX_FUTILE_ROUNDS})", "")
+        if self.gap_rounds >= self.GAP_ROUNDS:
             return False
         self.gap_rounds += 1
+        self.gap_mark = (cov, self.stamp_s)
         pkgs, left = self.lanes.gap_packages(self.cov.gaps_to_mask(2), first_id=self.alloc.next_id(),
                                              parts=sum(1 for r in self.robots.values() if r.alive),
                                              keepouts=self._keepouts())
@@ -613,8 +656,28 @@ class Mission:
         return True
 
     # -- the periodic tick ------------------------------------------------------------------------------------
+    def _heartbeats(self, wall_s: float) -> None:
+        """Poses are the robots' heartbeat, besides their tokens: zenoh has been seen not to bring a robot's
+        token back after a partition healed (a mesh of four routers, zenoh 1.10.2) while its poses came
+        through. A robot heard for HEARD_ALIVE_S with its token gone is alive; one alive without its token is
+        lost when its poses stop for SILENT_S (the token's lease)."""
+        for rs in self.robots.values():
+            if rs.token or rs.heard_wall is None:
+                continue
+            recent = wall_s - rs.heard_wall < self.SILENT_S
+            if (not rs.alive and recent and rs.heard_since is not None
+                    and rs.heard_wall - rs.heard_since >= self.HEARD_ALIVE_S):
+                self._event("robot_heard", f"robot {rs.robot} heard for {self.HEARD_ALIVE_S:.0f} s without its "
+                            "liveliness token: alive by its poses", rs.robot)
+                self._set_alive(rs, True)
+            elif rs.alive and not recent:
+                self._set_alive(rs, False)
+            elif not rs.alive and not recent:
+                rs.heard_since = None  # a stray late pose: not a robot back
+
     def tick(self, wall_s: float) -> list[Task]:
         """Re-send unacknowledged tasks, hand out work, check the end; returns tasks to (re)send now."""
+        self._heartbeats(wall_s)
         resend = []
         for rs in self.robots.values():
             if rs.alive and rs.task is not None and not rs.acked and wall_s - rs.last_sent_s > self.RESEND_S:
@@ -625,9 +688,10 @@ class Mission:
         self._assign_idle()
         working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
         if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
-            if self._waiting_for_lost():
+            gaps = None if self._waiting_for_lost() else self._gap_work()
+            if gaps is None:
                 pass
-            elif self._gap_work():
+            elif gaps:
                 self._assign_idle()
             elif not any(r.task is not None and r.task.kind != "home" for r in self.robots.values()):
                 open_c = [c for c in self.map.needs_look()

@@ -62,7 +62,7 @@ class CoordinatorService:
             self.bus.stats.rejected[key] += 1
             return
         with self.lock:
-            self.mission.on_pose(pose)
+            self.mission.on_pose(pose, wall_s=time.monotonic())
 
     def _on_track(self, track: SweptTrack, key: str) -> None:
         if track.robot != self._robot_of(key):

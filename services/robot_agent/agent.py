@@ -61,6 +61,29 @@ def _is_disc(shape, radius_m: float) -> bool:
     return isinstance(shape, Circle) and abs(shape.radius - radius_m) < 1e-9
 
 
+TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
+
+
+def _simplify(pts: np.ndarray, tol_m: float) -> np.ndarray:
+    """Ramer-Douglas-Peucker: the fewest of the points with the polyline within tol_m of them all."""
+    keep = np.zeros(len(pts), dtype=bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        i0, i1 = stack.pop()
+        if i1 - i0 < 2:
+            continue
+        a, d = pts[i0], pts[i1] - pts[i0]
+        n = float(np.hypot(*d))
+        rel = pts[i0 + 1 : i1] - a
+        dist = np.abs(d[0] * rel[:, 1] - d[1] * rel[:, 0]) / n if n > 1e-12 else np.hypot(rel[:, 0], rel[:, 1])
+        k = int(np.argmax(dist))
+        if dist[k] > tol_m:
+            keep[i0 + 1 + k] = True
+            stack += [(i0, i0 + 1 + k), (i0 + 1 + k, i1)]
+    return pts[keep]
+
+
 @dataclass
 class Found:
     """A mine this robot has just found on a sweep, while it looks at it again (`AgentCore._start_own_look`)."""
@@ -183,6 +206,9 @@ class AgentCore:
         self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
         self.mines: list[tuple[float, float]] = []
+        # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
+        self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
+        self.retrace_floor: float | None = None  # while retracing: the contact distance the trail itself had
         # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
         # sensors do not map a neighbour as an obstacle in the first ticks
         self.others: dict[str, tuple[float, float, float, float]] = {
@@ -471,9 +497,12 @@ class AgentCore:
         """
         o = self.odom
         start = self._nearest_free(o.x, o.y)
+        escape = None
         if start is None:
-            events.append("the robot is in a blocked cell with no free cell near it")
-            return None
+            escape = self._way_out(events)
+            if escape is None:
+                return None
+            start = (float(escape[-1, 0]), float(escape[-1, 1]))
         name = self.task.planner if self.task is not None else "astar"
         if self.task is not None and self.task.kind == "explore":
             name = "potential"
@@ -498,6 +527,8 @@ class AgentCore:
             sm = smooth_path(self.grid, path)
             if sm.collision_free:
                 path = np.asarray(sm.path_m, dtype=float)
+        if escape is not None:  # first out to the free cell (_way_out's drive)
+            path = np.vstack([escape[:-1], path])
         if len(path) >= 2:
             d = path[min(len(path) - 1, 3)] - path[0]
             if math.hypot(d[0], d[1]) > 1e-9:
@@ -539,6 +570,71 @@ class AgentCore:
         i = np.unravel_index(int(np.argmin(d2)), d2.shape)
         fx, fy = g.cell_to_world(rr[i], cc[i])
         return (float(fx), float(fy))
+
+    def _way_out(self, events: list[str]) -> np.ndarray | None:
+        """The centre stands in a blocked cell with no free cell near it: the body centre's way out to a free
+        cell, as points from where it stands (straight, else back along its own trail), or None."""
+        o = self.odom
+        cell = self._escape()
+        if cell is not None:
+            return np.array([[o.x, o.y], cell])
+        back = self._retrace()
+        if back is not None:
+            events.append(f"boxed in: going back the way it came ({len(back) - 1} hops)")
+            return back
+        events.append("the robot is in a blocked cell with no free cell it can drive to")
+        return None
+
+    def _retrace(self) -> np.ndarray | None:
+        """Boxed in (stopped inside a keep-out's margin with another behind it and the field's edge beside): back
+        along the trail its own body came by, to the last free point on it. The body stood at every point of it
+        without touching anything, so going back over it is as safe as coming was; the safety filter lets the
+        contact distance fall to the trail's own least (`retrace_floor`), no lower. Simplified to straight hops
+        (3 mm off the trail at most), joined by turns on the spot."""
+        o = self.odom
+        pts = list(self.trail)
+        if len(pts) < 2:
+            return None
+        pts.reverse()
+        free = self.grid.is_free(np.array([p[0] for p in pts]), np.array([p[1] for p in pts]))
+        hits = np.flatnonzero(free)
+        if not len(hits):
+            return None
+        back = np.vstack([[o.x, o.y], np.asarray(pts[: int(hits[0]) + 1], dtype=float)])
+        keep = _simplify(back, 0.003)
+        self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in back) - 0.002
+        return keep
+
+    def _escape(self, search_m: float = 0.3) -> tuple[float, float] | None:
+        """The body centre stands in a blocked cell with no free cell near it (stopped inside a keep-out's
+        margin with another keep-out behind, say): the nearest free cell, within search_m, that a straight drive
+        reaches without the body coming nearer to contact while it is within the safety margin (the motion the
+        safety filter lets through, after a turn on the spot to face it)."""
+        g, o = self.grid, self.odom
+        r0, c0 = (int(v) for v in g.world_to_cell(o.x, o.y))
+        k = int(math.ceil(search_m / g.cell_m))
+        rr, cc = np.meshgrid(np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows)),
+                             np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols)), indexing="ij")
+        free = ~g.blocked[rr, cc]
+        if not free.any():
+            return None
+        fx, fy = g.cell_to_world(rr[free], cc[free])
+        d = np.hypot(fx - o.x, fy - o.y)
+        need = self.profile.body_radius_m + self.profile.safety_margin_m
+        for i in np.argsort(d, kind="stable")[:200]:
+            if d[i] > search_m:
+                break
+            n = max(2, int(d[i] / 0.005) + 1)
+            prev, ok = self._contact_distance(o.x, o.y), True
+            for t in np.linspace(0.0, 1.0, n)[1:]:
+                cd = self._contact_distance(o.x + t * (fx[i] - o.x), o.y + t * (fy[i] - o.y))
+                if cd < need and cd < prev - 1e-6:
+                    ok = False
+                    break
+                prev = cd
+            if ok:
+                return (float(fx[i]), float(fy[i]))
+        return None
 
     def _contact_distance(self, x: float, y: float) -> float:
         """Distance from a body-centre position to the nearest obstacle cell, mine keep-out or field edge.
@@ -586,7 +682,7 @@ class AgentCore:
             x += u * dt * math.cos(phi)
             y += u * dt * math.sin(phi)
             ahead = self._contact_distance(x, y)
-            if ahead < need and ahead < here - 1e-6:
+            if ahead < need and ahead < here - 1e-6 and (self.retrace_floor is None or ahead < self.retrace_floor):
                 return 0.0, w, True
             near = min((math.hypot(rx - x, ry - y) for rx, ry in robots), default=math.inf)
             if near < need_r and near < here_r - 1e-6:
@@ -644,10 +740,13 @@ class AgentCore:
         hop's path of h is the centre's segment moved forward by the detector offset along it.
         """
         o = self.odom
-        start = self._nearest_free(o.x, o.y) or self._nearest_free(o.x, o.y, search_m=0.12)
+        start = self._nearest_free(o.x, o.y)
+        escape = None
         if start is None:
-            events.append("the robot is in a blocked cell with no free cell near it")
-            return None
+            escape = self._way_out(events)
+            if escape is None:
+                return None
+            start = (float(escape[-1, 0]), float(escape[-1, 1]))
         a = self.profile.detector_offset_m
         assert leg.approach is not None
         goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
@@ -657,9 +756,11 @@ class AgentCore:
             events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
             return None
         p = _prune_ends(np.asarray(res.path_m, dtype=float), 1.5 * self.grid.cell_m)
-        if bool(self.grid.is_free(o.x, o.y)):
+        if escape is not None:  # first out to free space by _way_out's drive (a vertex per hop: none is free)
+            p = np.vstack([escape[:-1], p])
+        elif bool(self.grid.is_free(o.x, o.y)):
             p[0] = (o.x, o.y)
-        else:  # the body is inside an inflated border (odometry, a new keep-out): first hop out to free space
+        else:  # the body is a few millimetres inside an inflated border (odometry, a new keep-out): hop out
             p = np.vstack([[o.x, o.y], p])
         verts = [p[0]]
         i = 0
@@ -945,6 +1046,11 @@ class AgentCore:
         self.link_ok = True
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
         self._mark_swept()
+        o = self.odom
+        if not self.trail or math.hypot(o.x - self.trail[-1][0], o.y - self.trail[-1][1]) >= TRAIL_STEP_M:
+            self.trail.append((o.x, o.y))
+        if self.retrace_floor is not None and bool(self.grid.is_free(o.x, o.y)):
+            self.retrace_floor = None  # out of the pocket: the safety margin holds again
         events: list[str] = []
         self._track_silent(events)
         detections: list[NewDetection] = []

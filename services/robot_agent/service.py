@@ -66,8 +66,12 @@ class AgentService:
         bus.token(k.alive_robot(robot_id))
 
     def _on_coordinator(self, key: str, up: bool) -> None:
-        """The coordinator's token: while it is gone, the ground swept is kept, and sent when it is back."""
+        """The coordinator's token: while it is gone, the ground swept is kept, and sent when it is back. A task
+        or an ack from it says it is back as well (zenoh has been seen not to bring a token back after a
+        partition healed, services/coordinator/mission.py `_heartbeats`)."""
         with self.lock:
+            if up and self.track.listening:
+                return
             segments = self.track.set_listener(up)
             stamp = self.core.stamp_s
         if segments:
@@ -83,6 +87,7 @@ class AgentService:
                 return
             fresh = self.core.on_task(task)
             status = self.core.status(len(self.outbox))
+        self._on_coordinator(key, True)
         # re-sent tasks are acknowledged again, so a lost Status does not leave the coordinator re-sending
         self.bus.put(self.keys.robot(self.robot, "status"), status)
         if fresh:
@@ -93,6 +98,7 @@ class AgentService:
             self.bus.stats.rejected[key] += 1
             return
         self.outbox.ack(ack.seq)
+        self._on_coordinator(key, True)
 
     def _on_pose(self, pose: Pose, key: str) -> None:
         if pose.robot == self.robot:

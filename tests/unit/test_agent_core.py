@@ -699,3 +699,57 @@ kind = "sweep"
     a.on_other_pose("r2", 1.0, 0.6, 0.0, sim.time_s)
     a.on_telemetry(sim.telemetry("r1"))
     assert "r2" not in a.silent and not a.grid.is_blocked(1.0, 0.6)
+
+
+POCKET = """
+name = "pocket"
+[field]
+width = 0.6
+height = 0.4
+[[robots]]
+id = "r1"
+start = [0.15, 0.316, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+def test_a_robot_boxed_in_by_keep_outs_and_the_edge_goes_back_the_way_it_came():
+    """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
+    field's corner beside had no free cell it could drive to without nearing a mine, and reported every task
+    it was given done at once, for good. It now goes back along its own trail, over ground its body stood on,
+    no nearer to the keep-outs than it was on the way in, and out to its goal."""
+    sc = scenario(POCKET)
+    discs = ((0.463, 0.280),)
+    phase = {"n": 0, "min_in": math.inf, "min_out": math.inf}
+
+    def gap(run: Run) -> float:
+        x, y, _ = run.true_pose("r1")
+        return min(math.hypot(x - mx, y - my) for mx, my in discs)
+
+    def on_tick(tick: int, run: Run) -> None:
+        a = run.agents["r1"]
+        if phase["n"] == 0:
+            phase["min_in"] = min(phase["min_in"], gap(run))
+            if a.state != "moving" and tick > 5:
+                for mx, my in discs:  # found by another robot, say, as this one stood in the corner
+                    a.on_known_mine(mx, my)
+                x, y, _ = run.true_pose("r1")
+                assert not a.grid.is_free(x, y) and a._escape() is None, "not boxed in: the test shows nothing"
+                a.on_task(Task(task_id="out", robot="r1", kind="home", goal=(0.2, 0.15)))
+                phase["n"] = 1
+        else:
+            phase["min_out"] = min(phase["min_out"], gap(run))
+
+    lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.316, 0.59, 0.316),))
+    run = drive(sc, [lane], seed=0, max_ticks=1500,
+                until_idle=False, on_tick=on_tick)
+    a = run.agents["r1"]
+    assert phase["n"] == 1, "the robot never got into the corner"
+    assert any("boxed in: going back the way it came" in e for e in run.events["r1"]), run.events["r1"]
+    x, y = run.true_h("r1")  # a goal is for the detector's point h
+    assert math.hypot(x - 0.2, y - 0.15) < 0.03, (f"boxed in for good, h at ({x:.3f}, {y:.3f}): "
+                                                 f"{run.events['r1'][-6:]}")
+    assert a.task_state == "done"
+    assert not run.collisions()
+    assert phase["min_out"] >= min(phase["min_in"], 0.075) - 0.004, phase

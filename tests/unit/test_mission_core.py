@@ -160,3 +160,78 @@ def test_coverage_gaps_wait_for_a_robot_lost_recently_and_not_for_ever(tmp_path)
     m.on_pose(Pose(robot="r2", tick=2, stamp_s=m.stamp_s + m.LOST_GRACE_S + 1.0, x=0.6, y=0.4, phi=0.0))
     m.tick(3.0)
     assert m.gap_rounds == 1 and m.robots["r2"].task is not None
+
+
+def test_a_gap_round_that_sweeps_nothing_does_not_count_and_the_next_waits(tmp_path):
+    """A walled-in robot reports each gap package in a second with nothing swept: that round is not one of the
+    GAP_ROUNDS. The next waits GAP_RETRY_S of mission time (the robot may get out, a lost one come back), and
+    after MAX_FUTILE_ROUNDS of them the gaps left are taken as unreachable and the mission ends."""
+    m = _started(tmp_path)
+    t = 1.0
+
+    def fail_all() -> None:
+        nonlocal t
+        for rs in m.robots.values():
+            while rs.task is not None and rs.task.kind == "sweep":
+                t += 0.1
+                m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
+                                   task_state="failed"))
+            if rs.task is not None and rs.task.kind == "home":
+                m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
+                                   task_state="done"))
+
+    def at(stamp: float) -> None:
+        nonlocal t
+        t += 1.0
+        m.on_pose(Pose(robot="r2", tick=int(stamp * 10), stamp_s=stamp, x=0.1, y=0.7, phi=0.0))
+        m.tick(t)
+
+    for _ in range(20):  # the planned packages: every one failed, twice, so counted done
+        fail_all()
+        at(m.stamp_s + 0.1)
+        if m.gap_rounds:
+            break
+    assert m.gap_rounds == 1 and not m.done
+    start = m.stamp_s
+    fail_all()
+    at(start + 1.0)
+    assert m.gap_rounds == 1 and not m.done, "a round was spent at once after one that swept nothing"
+    at(start + m.GAP_RETRY_S + 1.0)  # the retry: the futile round does not count
+    assert m.futile_rounds == 1 and m.gap_rounds == 1 and not m.done
+    assert any(e.kind == "gaps_futile" for e in m.drain().events)
+    for k in range(2, 2 * m.MAX_FUTILE_ROUNDS + 2):
+        fail_all()
+        at(start + k * (m.GAP_RETRY_S + 1.0))
+        if m.done:
+            break
+    assert m.done and m.futile_rounds == m.MAX_FUTILE_ROUNDS and m.gap_rounds == 1
+    m.checkpoint()
+    m.store.close()
+    again = Mission(m.scenario, Store(tmp_path / "m.sqlite"))
+    assert again.futile_rounds == m.MAX_FUTILE_ROUNDS and again.gap_mark == m.gap_mark
+
+
+def test_a_robot_heard_without_its_token_is_alive_by_its_poses_and_lost_when_they_stop(tmp_path):
+    """Seen across the netns hosts: after a partition healed, zenoh brought one robot's poses back but never its
+    token. Its poses make it alive after HEARD_ALIVE_S (it gets work again); alive so, it is lost when they stop
+    for SILENT_S; one stray pose is no robot back."""
+    m = _started(tmp_path)
+    m.on_alive("r1", False)
+    assert not m.robots["r1"].alive
+    m.on_pose(Pose(robot="r1", tick=1, stamp_s=1.0, x=0.3, y=0.2, phi=0.0), wall_s=10.0)
+    m.tick(10.5)
+    assert not m.robots["r1"].alive
+    m.tick(13.0)  # silent since: the stray pose is forgotten
+    m.on_pose(Pose(robot="r1", tick=2, stamp_s=2.0, x=0.3, y=0.2, phi=0.0), wall_s=13.1)
+    m.tick(13.2)
+    assert not m.robots["r1"].alive, "one pose brought a lost robot back"
+    for k in range(12):
+        m.on_pose(Pose(robot="r1", tick=3 + k, stamp_s=3.0 + k, x=0.3, y=0.2, phi=0.0), wall_s=13.2 + 0.1 * k)
+    m.tick(14.4)
+    assert m.robots["r1"].alive and m.robots["r1"].task is not None, "heard for a second: alive, with work"
+    assert any(e.kind == "robot_heard" for e in m.drain().events)
+    m.tick(14.4 + m.SILENT_S + 0.1)
+    assert not m.robots["r1"].alive, "its poses stopped: lost"
+    # a robot with its token is not lost by silence (its token's lease says when)
+    m.tick(100.0)
+    assert m.robots["r2"].alive
