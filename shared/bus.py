@@ -106,6 +106,7 @@ class BusStats:
     rejected: Counter = field(default_factory=Counter)
     callback_errors: Counter = field(default_factory=Counter)
     sent: Counter = field(default_factory=Counter)
+    redeclared: int = 0  # declarations made anew (redeclare())
 
     def total_rejected(self) -> int:
         return sum(self.rejected.values())
@@ -125,6 +126,7 @@ class Bus:
         self.stats = BusStats()
         self._last_log: dict[str, float] = {}
         self._decls: list[Any] = []
+        self._recipes: dict[int, Callable[[], Any]] = {}  # id(declaration) -> how to declare it again
         self._lock = threading.Lock()
         self.session = zenoh.open(conf)
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -139,6 +141,7 @@ class Bus:
     def close(self) -> None:
         with self._lock:
             decls, self._decls = self._decls, []
+            self._recipes.clear()
             pubs, self._publishers = list(self._publishers.values()), {}
         for d in reversed(decls + pubs):
             with contextlib.suppress(Exception):  # already undeclared, or the session is gone: nothing to undo
@@ -186,10 +189,33 @@ class Bus:
                 self.stats.callback_errors[key] += 1
                 log.exception("%s: handler for %s failed", self.name, k)
 
-        sub = self.session.declare_subscriber(key, on_sample)
+        return self._declare(lambda: self.session.declare_subscriber(key, on_sample))
+
+    def _declare(self, make: Callable[[], Any], *, again: bool = True) -> Any:
+        """Declare with `make` and keep it (undeclared on close; declared anew by redeclare() if `again`)."""
+        decl = make()
         with self._lock:
-            self._decls.append(sub)
-        return sub
+            self._decls.append(decl)
+            if again:
+                self._recipes[id(decl)] = make
+        return decl
+
+    def redeclare(self) -> int:
+        """Declare every subscriber, queryable and liveliness subscriber anew, and undeclare the old ones;
+        returns how many. Across the netns hosts (a mesh of four routers, zenoh 1.10.2) a healed partition has
+        left a client's declarations unknown beyond its own router: its messages went out, none came in. A
+        fresh declaration is propagated on the links as they are now. Tokens are left alone (a new one would
+        read as the client leaving and coming back)."""
+        with self._lock:
+            old = [(d, self._recipes.pop(id(d))) for d in self._decls if id(d) in self._recipes]
+        for d, make in old:
+            with contextlib.suppress(Exception):
+                d.undeclare()
+            with self._lock:
+                self._decls.remove(d)
+            self._declare(make)
+        self.stats.redeclared += len(old)
+        return len(old)
 
     def _reject(self, key: str, err: Exception, *, where: str | None = None) -> None:
         """Count a payload refused on subscription `key` (received on `where`) and log it, at most every 5 s."""
@@ -221,10 +247,7 @@ class Bus:
                 return
             query.reply(key, msg.encode())
 
-        q = self.session.declare_queryable(key, on_query)
-        with self._lock:
-            self._decls.append(q)
-        return q
+        return self._declare(lambda: self.session.declare_queryable(key, on_query))
 
     def get(self, selector: str, cls: type[M], *, timeout_s: float = 2.0) -> list[M]:
         """Query and return every valid reply; error replies raise BusError."""
@@ -251,10 +274,7 @@ class Bus:
 
     # -- liveliness -------------------------------------------------------------------------------------------
     def token(self, key: str) -> zenoh.LivelinessToken:
-        tok = self.session.liveliness().declare_token(key)
-        with self._lock:
-            self._decls.append(tok)
-        return tok
+        return self._declare(lambda: self.session.liveliness().declare_token(key), again=False)
 
     def watch(self, key: str, callback: Callable[[str, bool], None], *, history: bool = True) -> Any:
         """Call `callback(key, alive)` on each liveliness change under `key` (with the present ones first)."""
@@ -265,10 +285,7 @@ class Bus:
             except Exception:  # as for subscribers: never raise into zenoh
                 log.exception("%s: liveliness handler for %s failed", self.name, key)
 
-        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=history)
-        with self._lock:
-            self._decls.append(sub)
-        return sub
+        return self._declare(lambda: self.session.liveliness().declare_subscriber(key, on_sample, history=history))
 
     def alive(self, key: str, *, timeout_s: float = 2.0) -> list[str]:
         """Keys of the liveliness tokens present now under `key`."""

@@ -388,7 +388,7 @@ class PathMsg(Message):
 @message("track")
 class SweptTrack(Message):
     """Where the detector swept while the coordinator could not be reached (a radio partition, a coordinator
-    restart): point h's segments, sent once when its liveliness token is back, so the ground is counted as
+    restart): point h's segments, sent once when it is heard from again, so the ground is counted as
     swept instead of being swept again. The poses of that time were published and lost; the misses they would
     have added to the mine map are not replayed (fewer misses only keep a candidate's probability higher)."""
 

@@ -93,12 +93,13 @@ def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
 
 class Mission:
     RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
-    HEARD_ALIVE_S = 1.0  # wall seconds of poses that make a robot without its token alive
-    SILENT_S = 2.0  # wall seconds without a pose that make a robot alive without its token lost
+    HEARD_ALIVE_S = 1.0  # wall seconds of poses that make a robot counted lost alive again
+    SILENT_S = 3.0  # wall seconds without a pose that make a robot lost (its token's lease is 2 s in the field)
     GAP_ROUNDS = 3  # gap rounds that sweep something; after that the gaps left are taken as unreachable
     GAP_PROGRESS = 0.002  # a gap round that raised coverage by less than this swept nothing: it does not count,
     GAP_RETRY_S = 30.0  # and the next comes no sooner than this (mission seconds: a walled-in robot gets out,
-    MAX_FUTILE_ROUNDS = 5  # a lost one comes back), at most this many times
+    GAP_RETRY_WALL_S = 10.0  # and wall seconds: a lost one comes back in its own time, not the simulation's)
+    MAX_FUTILE_ROUNDS = 5  # at most this many times
     LOST_GRACE_S = 300.0  # mission seconds the coverage gaps wait for a lost robot to come back, counted from
     # the first report of any robot after it went: a lockstep simulation runs on through a partition, and its
     # first pose after one jumps by minutes (a robot host rejoined 13-24 s of wall time after a 30 s cut healed)
@@ -126,6 +127,7 @@ class Mission:
         self.gap_rounds = 0
         self.futile_rounds = 0
         self.gap_mark: tuple[float, float] | None = None  # (coverage, mission time) when the last round began
+        self._gap_wall = -math.inf  # and the wall time (a lockstep run does many mission seconds per wall second)
         self.phase = "work"
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
         self._lost_bodies: dict[str, tuple[float, float, float]] = {}  # robots gone mid-sweep, where they stand
@@ -233,6 +235,8 @@ class Mission:
             log.warning("unknown robot %s: not in the scenario, ignored", robot)
             return
         rs.token = up
+        if up and not rs.alive:
+            rs.heard_wall = None  # its silence is timed from its next pose, not from one before it went
         self._set_alive(rs, up)
 
     def _set_alive(self, rs: RobotState, up: bool) -> None:
@@ -493,7 +497,10 @@ class Mission:
             return
         rs.parked = True
         spot = self._parking_spot(rs)
-        if spot is not None and math.hypot(spot[0] - rs.xy[0], spot[1] - rs.xy[1]) > 0.05:
+        # a home goal is for point h (as every goal): standing there already is no task (one is done at once,
+        # and the next would be sent at once, for ever)
+        hx, hy = point_h(rs.xy[0], rs.xy[1], rs.phi, self.profile.detector_offset_m)
+        if spot is not None and math.hypot(spot[0] - hx, spot[1] - hy) > 0.05:
             rs.park_goal = spot
             self._new_task(rs, kind="home", goal=spot)
 
@@ -620,15 +627,17 @@ class Mission:
             base = base & ~self._beside_mines
         self.cov.set_free(base)
 
-    def _gap_work(self) -> bool | None:
+    def _gap_work(self, wall_s: float) -> bool | None:
         """Coverage gaps become packages; True if some were made, None if the next round must wait.
 
         A round that swept nothing (a robot walled in by keep-outs and a lost robot's last place reports every
         lane unreachable in a second) does not count toward GAP_ROUNDS: the next one waits GAP_RETRY_S of
         mission time, for the world to change, at most MAX_FUTILE_ROUNDS times."""
         mark = self.gap_mark
-        if (mark is not None and self.stamp_s - mark[1] < self.GAP_RETRY_S and self.futile_rounds
-                < self.MAX_FUTILE_ROUNDS and self.cov.coverage() - mark[0] < self.GAP_PROGRESS):
+        waited = (mark is not None and self.stamp_s - mark[1] >= self.GAP_RETRY_S
+                  and wall_s - self._gap_wall >= self.GAP_RETRY_WALL_S)
+        if (mark is not None and not waited and self.futile_rounds < self.MAX_FUTILE_ROUNDS
+                and self.cov.coverage() - mark[0] < self.GAP_PROGRESS):
             return None  # waiting to try again (before the costly refresh: this is asked every tick)
         self._refresh_free(mines=True)
         cov = self.cov.coverage()
@@ -644,7 +653,7 @@ class Mission:
         if self.gap_rounds >= self.GAP_ROUNDS:
             return False
         self.gap_rounds += 1
-        self.gap_mark = (cov, self.stamp_s)
+        self.gap_mark, self._gap_wall = (cov, self.stamp_s), wall_s
         pkgs, left = self.lanes.gap_packages(self.cov.gaps_to_mask(2), first_id=self.alloc.next_id(),
                                              parts=sum(1 for r in self.robots.values() if r.alive),
                                              keepouts=self._keepouts())
@@ -657,20 +666,23 @@ class Mission:
 
     # -- the periodic tick ------------------------------------------------------------------------------------
     def _heartbeats(self, wall_s: float) -> None:
-        """Poses are the robots' heartbeat, besides their tokens: zenoh has been seen not to bring a robot's
-        token back after a partition healed (a mesh of four routers, zenoh 1.10.2) while its poses came
-        through. A robot heard for HEARD_ALIVE_S with its token gone is alive; one alive without its token is
-        lost when its poses stop for SILENT_S (the token's lease)."""
+        """Poses are the robots' heartbeat, besides their tokens: across the netns hosts (a mesh of four routers,
+        zenoh 1.10.2) a partition healed without a robot's token coming back while its poses did, and a
+        partition went by without the tokens going while no pose came. A robot heard for HEARD_ALIVE_S while
+        counted lost is alive again; a robot alive whose poses stop for SILENT_S is lost, token or not."""
         for rs in self.robots.values():
-            if rs.token or rs.heard_wall is None:
+            if rs.heard_wall is None:
                 continue
             recent = wall_s - rs.heard_wall < self.SILENT_S
             if (not rs.alive and recent and rs.heard_since is not None
                     and rs.heard_wall - rs.heard_since >= self.HEARD_ALIVE_S):
-                self._event("robot_heard", f"robot {rs.robot} heard for {self.HEARD_ALIVE_S:.0f} s without its "
+                how = "with" if rs.token else "without"
+                self._event("robot_heard", f"robot {rs.robot} heard for {self.HEARD_ALIVE_S:.0f} s, {how} its "
                             "liveliness token: alive by its poses", rs.robot)
                 self._set_alive(rs, True)
             elif rs.alive and not recent:
+                self._event("robot_silent", f"robot {rs.robot}: no pose for {self.SILENT_S:.0f} s"
+                            + ("" if rs.token else " (and no token)"), rs.robot)
                 self._set_alive(rs, False)
             elif not rs.alive and not recent:
                 rs.heard_since = None  # a stray late pose: not a robot back
@@ -688,7 +700,7 @@ class Mission:
         self._assign_idle()
         working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
         if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
-            gaps = None if self._waiting_for_lost() else self._gap_work()
+            gaps = None if self._waiting_for_lost() else self._gap_work(wall_s)
             if gaps is None:
                 pass
             elif gaps:

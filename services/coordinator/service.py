@@ -17,6 +17,8 @@ from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.coordinator")
 TICK_S = 0.2  # wall seconds between housekeeping rounds (re-sends, map publication)
+REDECLARE_S = 5.0  # while no robot is heard, the subscriptions are declared anew this often
+MAP_HEARTBEAT_S = 1.0  # the map goes out at least this often, changed or not: the agents' coordinator heartbeat
 CHECKPOINT_S = 2.0  # save coverage and the map at least this often, in wall seconds and in mission seconds (a
 # lockstep simulation runs many mission seconds per wall second: a crash must not lose more than this of work)
 
@@ -30,6 +32,8 @@ class CoordinatorService:
         self.mission = Mission(scenario, store)
         self.last_state: MissionState | None = None
         self.last_map = None
+        self.last_map_s = -1e9
+        self.last_redeclare = -1e9
         k = self.keys
         bus.watch(k.alive_robots, self._on_alive)
         bus.subscribe(k.all_robots("status"), Status, self._on_status)
@@ -108,13 +112,27 @@ class CoordinatorService:
             self.last_state = state
             self.bus.put(k.mission_state, state)
 
-    def _publish_map(self) -> None:
+    def _publish_map(self, now: float) -> None:
+        """The map on change, and at least every MAP_HEARTBEAT_S: the agents take it as the coordinator's
+        heartbeat (they keep the ground they sweep while it is silent: services/robot_agent/track.py)."""
         with self.lock:
             m = self.mission.map_update()
         key = (m.mines, m.obstacles, round(m.coverage, 3))
-        if key != self.last_map:
-            self.last_map = key
+        if key != self.last_map or now - self.last_map_s >= MAP_HEARTBEAT_S:
+            self.last_map, self.last_map_s = key, now
             self.bus.put(self.keys.map_update, m)
+
+    def _maybe_redeclare(self, now: float) -> None:
+        """Every robot heard before and none for SILENT_S: every REDECLARE_S, the coordinator's subscriptions
+        are declared anew (shared/bus.py `redeclare`: a healed partition has left a client's declarations
+        unknown beyond its own router)."""
+        with self.lock:
+            heard = [r.heard_wall for r in self.mission.robots.values() if r.heard_wall is not None]
+        if not heard or now - max(heard) < self.mission.SILENT_S or now - self.last_redeclare < REDECLARE_S:
+            return
+        self.last_redeclare = now
+        n = self.bus.redeclare()
+        log.info("no robot heard for %.0f s: %d subscriptions declared anew", now - max(heard), n)
 
     def run(self) -> int:
         last_ck = time.monotonic()
@@ -125,7 +143,8 @@ class CoordinatorService:
                 resend = self.mission.tick(now)
                 done = self.mission.done
                 stamp = self.mission.stamp_s
-            self._publish_map()
+            self._publish_map(now)
+            self._maybe_redeclare(now)
             self._flush(resend)
             if now - last_ck > CHECKPOINT_S or stamp - last_ck_stamp >= CHECKPOINT_S or done:
                 with self.lock:

@@ -209,6 +209,7 @@ class AgentCore:
         # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
         self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
         self.retrace_floor: float | None = None  # while retracing: the contact distance the trail itself had
+        self.retrace_end = (math.inf, math.inf)  # and where the retrace ends
         # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
         # sensors do not map a neighbour as an obstacle in the first ticks
         self.others: dict[str, tuple[float, float, float, float]] = {
@@ -326,6 +327,7 @@ class AgentCore:
             self.detail = f"task {self.task.task_id} pre-empted by {task.task_id}"
         self.task = task
         self.task_state = "accepted"
+        self.retrace_floor = None
         self._restore_keepout()
         self.confirm_target = None
         if task.kind == "confirm" and task.goal is not None:
@@ -519,6 +521,10 @@ class AgentCore:
         if not res.found and name != "astar":
             events.append(f"{name} planner: {res.outcome}; falling back to astar")
             res = get_planner("astar").plan(self.grid, start, goal)
+        if not res.found and escape is None:
+            out = self._out_of_pocket(goal, res, events)
+            if out is not None:
+                escape, res = out
         if not res.found:
             events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
             return None
@@ -585,24 +591,53 @@ class AgentCore:
         events.append("the robot is in a blocked cell with no free cell it can drive to")
         return None
 
-    def _retrace(self) -> np.ndarray | None:
+    def _out_of_pocket(self, goal: tuple[float, float], res, events: list[str]):
+        """No path from a free start (`no_path`: the start's free space is a pocket, walled by keep-outs and the
+        field's edge, that the robot drove into through ground now inflated shut): back along its trail to the
+        last point from which the goal is reachable, and the plan from there. (escape points, plan) or None."""
+        if res.outcome != "no_path":
+            return None
+        back = self._retrace(goal)
+        if back is None:
+            return None
+        res2 = get_planner("astar").plan(self.grid, (float(back[-1, 0]), float(back[-1, 1])), goal)
+        if not res2.found:
+            self.retrace_floor = None
+            return None
+        events.append(f"in a pocket: going back the way it came ({len(back) - 1} hops)")
+        return back, res2
+
+    def _retrace(self, goal: tuple[float, float] | None = None) -> np.ndarray | None:
         """Boxed in (stopped inside a keep-out's margin with another behind it and the field's edge beside): back
-        along the trail its own body came by, to the last free point on it. The body stood at every point of it
-        without touching anything, so going back over it is as safe as coming was; the safety filter lets the
-        contact distance fall to the trail's own least (`retrace_floor`), no lower. Simplified to straight hops
-        (3 mm off the trail at most), joined by turns on the spot."""
+        along the trail its own body came by, to the last free point on it (with `goal`: the last one in the
+        goal's connected free space). The body stood at every point of it without touching anything, so going
+        back over it is as safe as coming was; the safety filter lets the contact distance fall to the trail's
+        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined by
+        turns on the spot."""
         o = self.odom
         pts = list(self.trail)
         if len(pts) < 2:
             return None
         pts.reverse()
-        free = self.grid.is_free(np.array([p[0] for p in pts]), np.array([p[1] for p in pts]))
+        xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        free = self.grid.is_free(xs, ys)
+        if goal is not None:
+            labels, _ = ndimage.label(~self.grid.blocked)
+            g = self.grid
+            gr, gc = (int(v) for v in g.world_to_cell(*goal))
+            if not (0 <= gr < g.rows and 0 <= gc < g.cols) or labels[gr, gc] == 0:
+                return None
+            rr, cc = g.world_to_cell(xs, ys)
+            rr = np.clip(np.asarray(rr, dtype=int), 0, g.rows - 1)
+            cc = np.clip(np.asarray(cc, dtype=int), 0, g.cols - 1)
+            free = free & (labels[rr, cc] == labels[gr, gc])
         hits = np.flatnonzero(free)
         if not len(hits):
             return None
         back = np.vstack([[o.x, o.y], np.asarray(pts[: int(hits[0]) + 1], dtype=float)])
         keep = _simplify(back, 0.003)
         self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in back) - 0.002
+        self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))
         return keep
 
     def _escape(self, search_m: float = 0.3) -> tuple[float, float] | None:
@@ -691,6 +726,7 @@ class AgentCore:
 
     def _start_leg(self, leg: Leg, events: list[str]) -> bool:
         """Make the leg's track; False when it cannot be done (no path)."""
+        self.retrace_floor = None  # a way back along the trail is for the plan that made it only
         leg.hops = None
         leg.full_path = None
         if leg.kind == "transit" and leg.approach is not None:
@@ -752,6 +788,10 @@ class AgentCore:
         goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
         goal = self._nearest_free(*goal, search_m=0.03) or goal
         res = get_planner("astar").plan(self.grid, start, goal)
+        if not res.found and escape is None:
+            out = self._out_of_pocket(goal, res, events)
+            if out is not None:
+                escape, res = out
         if not res.found:
             events.append(f"no path to {tuple(round(v, 3) for v in goal)}: {res.outcome} {res.message}")
             return None
@@ -1049,8 +1089,8 @@ class AgentCore:
         o = self.odom
         if not self.trail or math.hypot(o.x - self.trail[-1][0], o.y - self.trail[-1][1]) >= TRAIL_STEP_M:
             self.trail.append((o.x, o.y))
-        if self.retrace_floor is not None and bool(self.grid.is_free(o.x, o.y)):
-            self.retrace_floor = None  # out of the pocket: the safety margin holds again
+        if self.retrace_floor is not None and math.hypot(o.x - self.retrace_end[0], o.y - self.retrace_end[1]) < 0.01:
+            self.retrace_floor = None  # back where the way out ends: the safety margin holds again
         events: list[str] = []
         self._track_silent(events)
         detections: list[NewDetection] = []

@@ -28,6 +28,9 @@ from shared.messages import (
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.agent")
+REDECLARE_S = 5.0  # while the coordinator is silent, the subscriptions are declared anew this often
+COORDINATOR_SILENT_S = 3.0  # wall seconds without a message from the coordinator (its map comes every second)
+# after which it is taken as out of reach
 TRACK_RECENT_S = 6.0  # wall seconds of swept ground always kept: longer than the zenoh lease (2 s in the field
 # config, 10 s by default would need more) plus a re-send
 
@@ -62,16 +65,50 @@ class AgentService:
         bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
         bus.subscribe(k.map_update, MapUpdate, self._on_map)
         self.track = SweptRecorder(self.profile.detector_offset_m, recent_s=TRACK_RECENT_S)
-        bus.watch(k.alive("coordinator"), self._on_coordinator)
+        self.coordinator_heard: float | None = None  # wall time of the coordinator's last message to us
+        self.last_redeclare = -1e9
+        self.redeclaring = threading.Event()
+        bus.watch(k.alive("coordinator"), self._on_coordinator_token)
         bus.token(k.alive_robot(robot_id))
 
-    def _on_coordinator(self, key: str, up: bool) -> None:
-        """The coordinator's token: while it is gone, the ground swept is kept, and sent when it is back. A task
-        or an ack from it says it is back as well (zenoh has been seen not to bring a token back after a
-        partition healed, services/coordinator/mission.py `_heartbeats`)."""
+    def _on_coordinator_token(self, key: str, up: bool) -> None:
+        """The coordinator's token going: it cannot hear us, keep the ground swept (its coming back is not
+        trusted: zenoh has been seen to leave a token present, and not to bring one back, across a healed
+        partition; its messages say when it is back)."""
+        if not up:
+            self._coordinator(False)
+
+    def _heard_coordinator(self) -> None:
+        """A message from the coordinator (the map, at least once a second; a task; an ack): it is there."""
+        self.coordinator_heard = time.monotonic()
+        if not self.track.listening:
+            self._coordinator(True)
+
+    def _maybe_redeclare(self, now: float) -> None:
+        """Nothing heard from the coordinator: every REDECLARE_S, this agent's subscriptions are declared anew
+        (shared/bus.py `redeclare`: a healed partition has left them unknown beyond this host's router). In a
+        thread of its own: telemetry may come on a subscription's callback, which must not undeclare itself."""
+        if now - self.last_redeclare < REDECLARE_S or self.redeclaring.is_set():
+            return
+        self.last_redeclare = now
+        self.redeclaring.set()
+
+        def run() -> None:
+            try:
+                n = self.bus.redeclare()
+                log.info("%s: nothing from the coordinator: %d subscriptions declared anew", self.robot, n)
+            finally:
+                self.redeclaring.clear()
+
+        threading.Thread(target=run, name=f"redeclare-{self.robot}", daemon=True).start()
+
+    def _coordinator(self, up: bool) -> None:
+        """While the coordinator is away the ground swept is kept, and sent as one SweptTrack when it is back."""
         with self.lock:
-            if up and self.track.listening:
+            if up == self.track.listening:
                 return
+            if not up:
+                log.info("%s: the coordinator is out of reach: keeping the ground swept", self.robot)
             segments = self.track.set_listener(up)
             stamp = self.core.stamp_s
         if segments:
@@ -87,7 +124,7 @@ class AgentService:
                 return
             fresh = self.core.on_task(task)
             status = self.core.status(len(self.outbox))
-        self._on_coordinator(key, True)
+        self._heard_coordinator()
         # re-sent tasks are acknowledged again, so a lost Status does not leave the coordinator re-sending
         self.bus.put(self.keys.robot(self.robot, "status"), status)
         if fresh:
@@ -98,7 +135,7 @@ class AgentService:
             self.bus.stats.rejected[key] += 1
             return
         self.outbox.ack(ack.seq)
-        self._on_coordinator(key, True)
+        self._heard_coordinator()
 
     def _on_pose(self, pose: Pose, key: str) -> None:
         if pose.robot == self.robot:
@@ -109,6 +146,7 @@ class AgentService:
     def _on_map(self, msg: MapUpdate, key: str) -> None:
         with self.lock:
             self.core.on_map_mines(msg.mines)
+        self._heard_coordinator()
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def _on_telemetry(self, tel: Telemetry) -> None:
@@ -122,6 +160,10 @@ class AgentService:
             o = self.core.odom
             task_id = self.core.task.task_id if self.core.task else ""
             self.track.on_pose(res.pose, self.last_tick_wall)
+            heard = self.coordinator_heard
+        if heard is not None and self.last_tick_wall - heard > COORDINATOR_SILENT_S:
+            self._coordinator(False)
+            self._maybe_redeclare(self.last_tick_wall)
         self.link.send(res.command)  # first: the robot waits for it
         self.outbox.save_pose(o.x, o.y, o.phi, o.distance_m, task_id)
         k = self.keys

@@ -1,10 +1,10 @@
-"""What the detector swept while nobody was listening: point h's segments, kept while the coordinator's
-liveliness token is gone and handed over when it is back (services/robot_agent/service.py sends them as a
-SweptTrack). Pure: no I/O, the wall clock passed in.
+"""What the detector swept while nobody was listening: point h's segments, kept while the coordinator is out of
+reach (nothing heard from it for 3 s, or its liveliness token gone) and handed over when it is heard again
+(services/robot_agent/service.py sends them as a SweptTrack). Pure: no I/O, the wall clock passed in.
 
 The poses of a partition are published all the same and lost; without this, the coordinator would count that
-ground as never swept and send a robot to sweep it again. A token disappears only after the zenoh lease, so the
-last `recent_s` seconds are always kept: they are the start of a track when the token goes.
+ground as never swept and send a robot to sweep it again. The silence is noticed only after a while, so the
+last `recent_s` seconds are always kept: they are the start of a track when it is.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ import pytest
 from shared import robot_protocol as rp
 from shared.bus import Bus
 from shared.kinematics import RobotProfile, limit_wheels, wheels_from_uw
-from shared.messages import Detection, MissionState, Pose, Status, Task
+from shared.messages import Detection, MapUpdate, MissionState, Pose, Status, SweptTrack, Task
 from tests.recorder import Recorder
 
 SERIAL_SCENARIO = """
@@ -359,3 +359,44 @@ def test_kill_9_mid_mission_loses_no_detection_and_doubles_none(services, bus: B
     )
     # seq continued across the restart: no number reused, none skipped
     assert sorted(after) == list(range(len(after))), f"seqs {sorted(after)}"
+
+
+def test_ground_swept_while_the_coordinator_is_silent_is_handed_over_when_it_is_heard_again(
+    services, bus: Bus, tmp_path, fake_robot
+):
+    """The coordinator's map comes at least every second (its heartbeat: its liveliness token has been seen
+    not to go, or not to come back, across a healed partition). While it is silent for more than 3 s, the agent
+    keeps the ground its detector sweeps; when it is heard again, that ground comes as one SweptTrack."""
+    tracks = Recorder(bus, bus.keys.robot("r1", "track"), SweptTrack)
+    poses = Recorder(bus, bus.keys.robot("r1", "pose"), Pose)
+    beating = threading.Event()
+    beating.set()
+    done = threading.Event()
+
+    def heartbeat() -> None:
+        while not done.wait(0.5):
+            if beating.is_set():
+                bus.put(bus.keys.map_update, MapUpdate(stamp_s=0.0, coverage=0.0))
+
+    threading.Thread(target=heartbeat, daemon=True).start()
+    try:
+        _start_serial_agent(services, tmp_path, bus, fake_robot)
+        bus.put(bus.keys.robot("r1", "task"),
+                Task(task_id="sweep-1", robot="r1", kind="sweep", lanes=((0.2, 0.3, 0.9, 0.3),)))
+        _, p0 = poses.wait(lambda p: p.sweeping and p.x > 0.2, 30.0, "sweeping")
+        beating.clear()
+        silent_at = time.monotonic()
+        _, p1 = poses.wait(lambda p: p.x > p0.x + 0.4, 30.0, "sweeping on while the coordinator is silent")
+        assert time.monotonic() - silent_at > 3.5
+        assert not tracks.items, "a track was sent while the coordinator was silent"
+        beating.set()
+        _, tr = tracks.wait(lambda t: bool(t.segments), 10.0, "the track, once the coordinator is heard")
+        a = RobotProfile().detector_offset_m
+        xs = [x for seg in tr.segments for x in (seg[0], seg[2])]
+        # h's segments: from before the silence was noticed (3 s, and the 6 s always kept) to past p1
+        assert min(xs) <= p0.x + a + 0.05 and max(xs) >= p1.x + a - 0.05, (min(xs), max(xs), p0.x, p1.x)
+        # one unbroken path of h (the transit to the lane's start included: the detector sweeps there too)
+        jumps = [(a_, b_) for a_, b_ in zip(tr.segments, tr.segments[1:], strict=False) if a_[2:] != b_[:2]]
+        assert not jumps, jumps[:3]
+    finally:
+        done.set()

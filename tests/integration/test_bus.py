@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -80,3 +81,41 @@ def test_liveliness_history_and_delete(bus: Bus, zopts):
         tok.undeclare()
         with cond:
             assert cond.wait_for(lambda: ("r7", False) in events, timeout=5.0)
+
+
+def _state(tasks_open: int, stamp_s: float = 0.0) -> MissionState:
+    return MissionState(stamp_s=stamp_s, scenario="s", kind="sweep", done=False, tasks_open=tasks_open)
+
+
+def test_redeclared_subscriptions_and_queryables_go_on_exactly_once(bus: Bus, zopts):
+    """`redeclare` (the agents' and the coordinator's remedy for declarations a healed partition left unknown
+    beyond their router): every subscriber and queryable is declared anew, each message still comes once."""
+    got: list[int] = []
+    cond = threading.Condition()
+
+    def on_state(msg: MissionState, key: str) -> None:
+        with cond:
+            got.append(msg.tasks_open)
+            cond.notify_all()
+
+    with Bus(zopts, name="listener") as listener:
+        listener.subscribe(listener.keys.mission_state, MissionState, on_state)
+        listener.queryable(listener.keys.map_snapshot + "x", lambda k, p: _state(0, 1.0))
+        bus.put(bus.keys.mission_state, _state(1))
+        with cond:
+            assert cond.wait_for(lambda: 1 in got, timeout=5.0)
+        assert listener.redeclare() == 2 and listener.stats.redeclared == 2
+        deadline = time.monotonic() + 5.0
+        k = 2
+        while time.monotonic() < deadline:  # the new subscriber's declaration reaches the router: event-driven
+            bus.put(bus.keys.mission_state, _state(k))
+            with cond:
+                if cond.wait_for(lambda k=k: k in got, timeout=0.2):
+                    break
+            k += 1
+        assert k in got, "nothing came after the redeclaration"
+        bus.put(bus.keys.mission_state, _state(1000))
+        with cond:
+            assert cond.wait_for(lambda: 1000 in got, timeout=5.0)
+        assert got.count(1000) == 1, f"a message came {got.count(1000)} times after the redeclaration"
+        assert bus.get_one(bus.keys.map_snapshot + "x", MissionState, timeout_s=5.0).stamp_s == 1.0

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import tempfile
 import time
 import uuid
@@ -49,10 +50,12 @@ kind = "sweep"
 planner = "astar"
 """
 
-FAULTS = ("partition", "host-cut", "loss30", "router-kill", "coordinator-kill")
+FAULTS = ("clean", "partition", "host-cut", "loss10", "loss30", "router-kill", "coordinator-kill")
+LOSS = {"loss10": "10", "loss30": "30"}
 ROUTER_ORDER = ("rob1", "rob2", "sim", "base")
 PARTITION_S = 10.0
 UNDER_WAY_COVERAGE = 0.2
+COMPLETE_COVERAGE = 0.95  # a mission that ended short of this did not complete (its target is 0.99)
 
 
 def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, target: str | None = None) -> dict:
@@ -65,18 +68,19 @@ def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, t
     out: dict = {"run": k, "seed": k, "fault": fault, "completed": False}
     try:
         topo.create()
-        if fault == "loss30":
+        if fault in LOSS:
             topo.start_router("base")
-            sh(NETNS / "impair.sh", topo.prefix, "base", "50", "30", str(k))
+            sh(NETNS / "impair.sh", topo.prefix, "base", "50", LOSS[fault], str(k))
         m.start()
         assert m.watch is not None
-        if fault != "loss30":
+        if fault not in LOSS and fault != "clean":
             m.watch.wait(lambda e: e.get("state", {}).get("coverage", 0.0) > UNDER_WAY_COVERAGE, mission_s)
+        cut_at = healed_at = None
         if fault in ("partition", "host-cut"):
             host = target or ("base" if fault == "partition" else ("rob1", "rob2")[k // len(FAULTS) % 2])
-            topo.cut(host)
+            cut_at = topo.cut(host)
             time.sleep(PARTITION_S)  # the partition's length is the fault itself
-            topo.heal(host)
+            healed_at = topo.heal(host)
             out["target"] = host
         elif fault == "router-kill":
             host = target or ROUTER_ORDER[k // len(FAULTS) % len(ROUTER_ORDER)]
@@ -92,8 +96,11 @@ def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, t
             out["completed"] = True
             out["coverage"] = state["coverage"]
             out["fused"] = state["detections"]
+            out["mission_s"] = round(float(state.get("stamp_s", 0.0)), 1)
         except AssertionError as e:
             out["error"] = str(e)[:500]
+        if cut_at is not None and healed_at is not None:
+            out.update(partition_policy(m, cut_at, healed_at))
         seen, acked = m.detections_seen(), m.acks_seen()
         out.update(
             seen=len(seen),
@@ -114,14 +121,58 @@ def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, t
     return out
 
 
+def partition_policy(m: FieldMission, cut_at: float, healed_at: float) -> dict:
+    """What the coordinator did about a cut (its events, seen by the watcher on the base station): which robots
+    it lost, whether it handed work to another robot before a robot's lease expired (`early`: must be empty),
+    and the SweptTracks and the robots back on their own tasks after the heal."""
+    assert m.watch is not None
+    with m.watch.cond:
+        coord = [(e["t"], e["event"]) for e in m.watch.events if "event" in e]
+    lost: dict[str, float] = {}  # each robot's first loss after the cut (it may be lost again after the heal)
+    for t, ev in coord:
+        if ev["kind"] == "robot_lost" and cut_at <= t:
+            lost.setdefault(ev["robot"], t)
+    early = [ev["text"] for robot, t_lost in lost.items() for t, ev in coord
+             if ev["kind"] == "task_assigned" and cut_at <= t < t_lost and ev["robot"] != robot]
+    return {
+        "lost": sorted(lost),
+        "early": early,
+        "tracks": sum(1 for t, ev in coord if ev["kind"] == "track" and t >= healed_at),
+        "back_on_task": sum(1 for t, ev in coord if "goes on with task" in ev["text"] and t >= healed_at),
+        "heard_without_token": sorted({ev["robot"] for t, ev in coord if ev["kind"] == "robot_heard"}),
+    }
+
+
+def summary(runs: list[dict]) -> dict[str, dict]:
+    """Per fault kind: runs, completed with nothing lost, and the mean mission and wall times of the completed
+    ones, with their ratio to the clean runs' means (the loss runs' "mission time against the clean run")."""
+    out: dict[str, dict] = {}
+    for kind in FAULTS:
+        rs = [r for r in runs if r["fault"] == kind]
+        ok = [r for r in rs if r["completed"]]
+        out[kind] = {
+            "runs": len(rs),
+            "clean": sum(r["nothing_lost"] for r in rs),
+            "mission_s": round(sum(r.get("mission_s", 0.0) for r in ok) / len(ok), 1) if ok else None,
+            "wall_s": round(sum(r["wall_s"] for r in ok) / len(ok), 1) if ok else None,
+        }
+    base = out.get("clean", {})
+    for v in out.values():
+        for key in ("mission_s", "wall_s"):
+            b = base.get(key)
+            v[f"{key}_vs_clean"] = round(v[key] / b, 2) if v.get(key) and b else None
+    return out
+
+
 def figure(runs: list[dict], path: Path) -> None:
-    """Per run: detections seen and acknowledged, and whether the mission completed with nothing lost."""
+    """Per run: detections seen and acknowledged, and whether the mission completed with nothing lost; below,
+    each run's mission and wall time."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 3.5))
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     xs = [r["run"] for r in runs]
     ax.bar([x - 0.2 for x in xs], [r["seen"] for r in runs], width=0.4, label="detections seen")
     ax.bar([x + 0.2 for x in xs], [r["acked"] for r in runs], width=0.4, label="acknowledged (delivered)")
@@ -134,7 +185,6 @@ def figure(runs: list[dict], path: Path) -> None:
             fontsize=7,
             color="green" if r["nothing_lost"] else "red",
         )
-    ax.set_xticks(xs, [f"{r['run']}\n{r['fault']}" for r in runs], fontsize=6)
     done = sum(r["completed"] for r in runs)
     clean = sum(r["nothing_lost"] for r in runs)
     ax.set_title(
@@ -143,6 +193,11 @@ def figure(runs: list[dict], path: Path) -> None:
     )
     ax.set_ylabel("detections")
     ax.legend(fontsize=8)
+    bx.bar([x - 0.2 for x in xs], [r.get("mission_s", 0.0) for r in runs], width=0.4, label="mission time (s)")
+    bx.bar([x + 0.2 for x in xs], [r["wall_s"] for r in runs], width=0.4, label="wall time (s)")
+    bx.set_ylabel("seconds")
+    bx.legend(fontsize=8)
+    bx.set_xticks(xs, [f"{r['run']}\n{r['fault']}" for r in runs], fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
@@ -156,12 +211,18 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     runs = []
     for k in range(args.runs):
-        with tempfile.TemporaryDirectory(prefix=f"fault-run-{k}-") as work:
-            r = one_run(k, Path(work), mission_s=args.mission_s)
+        work = Path(tempfile.mkdtemp(prefix=f"fault-run-{k}-"))
+        r = one_run(k, work, mission_s=args.mission_s)
+        if r["nothing_lost"] and r.get("coverage", 0.0) >= COMPLETE_COVERAGE:
+            shutil.rmtree(work, ignore_errors=True)
+        else:
+            r["logs"] = str(work)  # kept, to be read
         print(json.dumps(r), flush=True)
         runs.append(r)
         (args.out / "fault-runs.json").write_text(json.dumps(runs, indent=1))
     figure(runs, args.out / "fault-runs.png")
+    print(json.dumps(summary(runs), indent=1))
+    (args.out / "fault-runs-summary.json").write_text(json.dumps(summary(runs), indent=1))
     return 0 if all(r["nothing_lost"] for r in runs) else 1
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.system.fault_runs import FAULTS, PLACEMENT, SCENARIO, figure, one_run
+from tests.system.fault_runs import COMPLETE_COVERAGE, FAULTS, PLACEMENT, SCENARIO, figure, one_run, summary
 from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
 
 # Not part of `make test` yet: these missions across hosts under faults do not pass reliably. Measured on the
@@ -144,14 +144,14 @@ def test_coordinator_kill_9_and_restart_across_hosts(mission: FieldMission) -> N
 
 
 FAULT_RUNS = int(os.environ.get("SWARM_FAULT_RUNS", "20"))
-COMPLETE_COVERAGE = 0.95  # a mission that ended short of this did not complete (its target is 0.99)
 
 
 @pytest.mark.timeout(60 * FAULT_RUNS)
 def test_seeded_fault_runs_all_complete_with_every_detection_delivered_once(tmp_path: Path) -> None:
-    """The README's figure: FAULT_RUNS missions across the hosts, seed k and fault k % 5 (a partition of the
-    base station, a robot host cut, 30 % loss with 50 ms on the base station's link, a router killed, the
-    coordinator killed), each completing with nothing lost or doubled."""
+    """The README's figure: FAULT_RUNS missions across the hosts, seed k and fault k % 7 (none, a 10 s partition
+    of the base station, a robot host cut for 10 s, 10 % and 30 % loss with 50 ms on the base station's link, a
+    router killed, the coordinator killed), each completing with nothing lost or doubled; the mission and wall
+    times per fault against the clean runs are printed (the loss runs' "mission time against the clean run")."""
     runs = []
     for k in range(FAULT_RUNS):
         work = tmp_path / f"run-{k}"
@@ -166,5 +166,9 @@ def test_seeded_fault_runs_all_complete_with_every_detection_delivered_once(tmp_
     clean = [r for r in done if r["nothing_lost"]]
     print(f"\n{len(runs)} fault runs {kinds}: {len(done)} completed, {len(clean)} with every detection delivered "
           f"once ({sum(r['seen'] for r in runs)} detections); figure in {tmp_path}")
+    print(json.dumps(summary(runs), indent=1))
     bad = [r for r in runs if r not in clean]
     assert not bad, f"{len(bad)} of {len(runs)} fault runs lost something or did not complete: {bad[:3]}"
+    # the partition policy: no robot's work handed to another before its lease expired
+    early = [(r["run"], r["early"]) for r in runs if r.get("early")]
+    assert not early, f"work handed out before a lost robot's lease expired: {early}"

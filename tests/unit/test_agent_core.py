@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from services.robot_agent.agent import AgentCore
 from services.robot_agent.odometry import Odometry
+from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
 from shared.kinematics import RobotProfile
 from shared.messages import Task, Telemetry
@@ -753,3 +754,34 @@ def test_a_robot_boxed_in_by_keep_outs_and_the_edge_goes_back_the_way_it_came():
     assert a.task_state == "done"
     assert not run.collisions()
     assert phase["min_out"] >= min(phase["min_in"], 0.075) - 0.004, phase
+
+
+def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_reachable_from():
+    """Seen in the fault runs: a robot in the field's corner, its way out inflated shut by a keep-out that came
+    while it stood there, was in a free pocket of one cell ("searched all 1 reachable cells") and reported every
+    lane it was given unreachable. It goes back along its trail to where its goal can be planned to."""
+    sc = scenario(POCKET)
+    phase = {"n": 0}
+
+    def on_tick(tick: int, run: Run) -> None:
+        a = run.agents["r1"]
+        if phase["n"] == 0 and a.state != "moving" and tick > 5:
+            x, y, _ = run.true_pose("r1")
+            # keep-outs (found by another robot, say) on both sides of the way the robot came, none on it
+            a.on_known_mine(x - 0.12, y - 0.115)
+            a.on_known_mine(x - 0.12, y + 0.115)
+            start = a._nearest_free(a.odom.x, a.odom.y)
+            assert start is not None, "boxed in, not in a pocket: the other test's case"
+            res = get_planner("astar").plan(a.grid, start, (0.2, 0.15))
+            assert res.outcome == "no_path", f"not in a pocket: {res.outcome}"
+            a.on_task(Task(task_id="out", robot="r1", kind="home", goal=(0.2, 0.15)))
+            phase["n"] = 1
+
+    lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.2, 0.59, 0.2),))
+    run = drive(sc, [lane], seed=0, max_ticks=1500, until_idle=False, on_tick=on_tick)
+    assert phase["n"] == 1
+    assert any("in a pocket: going back the way it came" in e for e in run.events["r1"]), run.events["r1"]
+    x, y = run.true_h("r1")
+    assert math.hypot(x - 0.2, y - 0.15) < 0.03, (f"stuck in the pocket, h at ({x:.3f}, {y:.3f}): "
+                                                 f"{run.events['r1'][-6:]}")
+    assert run.agents["r1"].task_state == "done" and not run.collisions()

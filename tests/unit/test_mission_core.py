@@ -180,11 +180,9 @@ def test_a_gap_round_that_sweeps_nothing_does_not_count_and_the_next_waits(tmp_p
                 m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
                                    task_state="done"))
 
-    def at(stamp: float) -> None:
-        nonlocal t
-        t += 1.0
+    def at(stamp: float) -> None:  # wall time as mission time, as in-process
         m.on_pose(Pose(robot="r2", tick=int(stamp * 10), stamp_s=stamp, x=0.1, y=0.7, phi=0.0))
-        m.tick(t)
+        m.tick(stamp)
 
     for _ in range(20):  # the planned packages: every one failed, twice, so counted done
         fail_all()
@@ -196,6 +194,10 @@ def test_a_gap_round_that_sweeps_nothing_does_not_count_and_the_next_waits(tmp_p
     fail_all()
     at(start + 1.0)
     assert m.gap_rounds == 1 and not m.done, "a round was spent at once after one that swept nothing"
+    # a lockstep simulation runs GAP_RETRY_S of mission time in a second of wall time: it waits for both
+    m.on_pose(Pose(robot="r2", tick=10**6, stamp_s=start + m.GAP_RETRY_S + 0.5, x=0.1, y=0.7, phi=0.0))
+    m.tick(start + 2.0)
+    assert m.futile_rounds == 0, "the retry came after a second of wall time"
     at(start + m.GAP_RETRY_S + 1.0)  # the retry: the futile round does not count
     assert m.futile_rounds == 1 and m.gap_rounds == 1 and not m.done
     assert any(e.kind == "gaps_futile" for e in m.drain().events)
@@ -211,10 +213,11 @@ def test_a_gap_round_that_sweeps_nothing_does_not_count_and_the_next_waits(tmp_p
     assert again.futile_rounds == m.MAX_FUTILE_ROUNDS and again.gap_mark == m.gap_mark
 
 
-def test_a_robot_heard_without_its_token_is_alive_by_its_poses_and_lost_when_they_stop(tmp_path):
+def test_poses_are_heartbeats_a_lost_robot_heard_is_alive_and_a_silent_one_is_lost_token_or_not(tmp_path):
     """Seen across the netns hosts: after a partition healed, zenoh brought one robot's poses back but never its
-    token. Its poses make it alive after HEARD_ALIVE_S (it gets work again); alive so, it is lost when they stop
-    for SILENT_S; one stray pose is no robot back."""
+    token, and another partition went by without the tokens going. Poses make a lost robot alive after
+    HEARD_ALIVE_S (it gets work again); a robot is lost when they stop for SILENT_S, token or not; one stray pose
+    is no robot back."""
     m = _started(tmp_path)
     m.on_alive("r1", False)
     assert not m.robots["r1"].alive
@@ -232,6 +235,10 @@ def test_a_robot_heard_without_its_token_is_alive_by_its_poses_and_lost_when_the
     assert any(e.kind == "robot_heard" for e in m.drain().events)
     m.tick(14.4 + m.SILENT_S + 0.1)
     assert not m.robots["r1"].alive, "its poses stopped: lost"
-    # a robot with its token is not lost by silence (its token's lease says when)
-    m.tick(100.0)
-    assert m.robots["r2"].alive
+    # a robot whose token stays while its poses stop (a partition zenoh did not notice) is lost all the same
+    m.on_pose(Pose(robot="r2", tick=1, stamp_s=20.0, x=0.1, y=0.7, phi=0.0), wall_s=20.0)
+    m.tick(20.0 + m.SILENT_S - 0.1)
+    assert m.robots["r2"].alive and m.robots["r2"].token
+    m.tick(20.0 + m.SILENT_S + 0.1)
+    assert not m.robots["r2"].alive, "silent for SILENT_S with its token: not lost"
+    assert any(e.kind == "robot_silent" and e.robot == "r2" for e in m.drain().events)
