@@ -95,6 +95,7 @@ class Found:
     reach_h: tuple[float, float]  # the farthest point h got along that heading before backing off
     passes: int = 0  # passes over it since
     turn: float = 0.0  # found turning on the spot: the turn's direction (+1 left, -1 right); 0 driving straight
+    curve: bool = False  # found on a curve (or a slow turn): passed over again only by turning on the spot
 
 
 @dataclass
@@ -428,6 +429,15 @@ class AgentCore:
         c, s_ = math.cos(f.heading), math.sin(f.heading)
         hx, hy = self.odom.h
         length = (f.reach_h[0] - hx) * c + (f.reach_h[1] - hy) * s_ - stop
+        if f.passes == 0 and f.turn == 0.0 and length < 0.02:
+            # it could not back off (the field's edge or another keep-out behind): turn over the mine instead,
+            # the body standing where it stopped (else a false alarm there would box it in for good)
+            f.turn = 1.0
+            events.append("cannot back off for a second pass: turning over it instead")
+            return self._start_turn_look(f, events, sweeps=4)
+        if f.curve:  # found on a curve: h swept sideways over ground the body never took
+            self.found = None
+            return False
         if f.passes >= p.own_look_passes or length < 0.02:
             self.found = None
             if f.passes == 0:
@@ -445,19 +455,19 @@ class AgentCore:
         events.append(f"pass {f.passes + 1} over the mine at ({f.x:.3f}, {f.y:.3f})")
         return True
 
-    def _start_turn_look(self, f: Found, events: list[str]) -> bool:
+    def _start_turn_look(self, f: Found, events: list[str], sweeps: int = 2) -> bool:
         """Found turning on the spot (h sweeps an arc round the body, which moves nowhere): turn back past where
-        the detector saw it, then forward past it again, each turn a pass of h over the mine with the body
-        standing where it stands; a turn that sees it again ends the look. Only on a sweep."""
+        the detector saw it, then forward past it again (`sweeps` turns in all), each turn a pass of h over the
+        mine with the body standing where it stands; a turn that sees it again ends the look. Only on a
+        sweep."""
         if self.task is None or self.task.kind != "sweep" or not self.profile.own_look:
             return False
         hx, hy = self.odom.h
         still = np.array([[hx, hy], [hx, hy]])
         past = 0.35  # rad each side of the detection: 2.5 cm of h's arc, the footprint's radius
-        legs = [Leg("scan", (hx, hy), path=still, own_look=True, end_heading=f.heading - f.turn * past,
-                    dwell_ticks=self.scan_dwell),
-                Leg("scan", (hx, hy), path=still, own_look=True, end_heading=f.heading + f.turn * past,
-                    dwell_ticks=self.scan_dwell)]
+        legs = [Leg("scan", (hx, hy), path=still, own_look=True,
+                    end_heading=f.heading - f.turn * past * (1 if k % 2 == 0 else -1), dwell_ticks=self.scan_dwell)
+                for k in range(sweeps)]
         f.passes = self.profile.own_look_passes
         self.found = f
         self.confirm_target = (f.x, f.y)
@@ -498,13 +508,15 @@ class AgentCore:
         runs along P. A lane's start is where h must be, so the centre's target is one offset behind it.
         """
         o = self.odom
-        start = self._nearest_free(o.x, o.y)
-        escape = None
-        if start is None:
-            escape = self._way_out(events)
-            if escape is None:
-                return None
-            start = (float(escape[-1, 0]), float(escape[-1, 1]))
+        a = self.profile.detector_offset_m
+        goal = leg.target
+        if leg.approach is not None:
+            goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
+        goal = self._nearest_free(*goal, search_m=0.03) or goal
+        begin = self._start_for(goal, events)
+        if begin is None:
+            return None
+        start, escape = begin
         name = self.task.planner if self.task is not None else "astar"
         if self.task is not None and self.task.kind == "explore":
             name = "potential"
@@ -512,11 +524,6 @@ class AgentCore:
             planner = get_planner(name)
         except KeyError:
             planner = get_planner("astar")
-        a = self.profile.detector_offset_m
-        goal = leg.target
-        if leg.approach is not None:
-            goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
-        goal = self._nearest_free(*goal, search_m=0.03) or goal
         res = planner.plan(self.grid, start, goal)
         if not res.found and name != "astar":
             events.append(f"{name} planner: {res.outcome}; falling back to astar")
@@ -577,19 +584,40 @@ class AgentCore:
         fx, fy = g.cell_to_world(rr[i], cc[i])
         return (float(fx), float(fy))
 
-    def _way_out(self, events: list[str]) -> np.ndarray | None:
-        """The centre stands in a blocked cell with no free cell near it: the body centre's way out to a free
-        cell, as points from where it stands (straight, else back along its own trail), or None."""
+    def _start_for(self, goal: tuple[float, float], events: list[str]):
+        """Where to plan to `goal` from: (start, None) with the centre in free space (or a few millimetres off
+        it), else (end of the way out, the way out's points) from _way_out; None if there is no way out."""
+        o = self.odom
+        start = self._nearest_free(o.x, o.y)
+        if start is not None:
+            return start, None
+        escape = self._way_out(events, goal)
+        if escape is None:
+            return None
+        return (float(escape[-1, 0]), float(escape[-1, 1])), escape
+
+    def _way_out(self, events: list[str], goal: tuple[float, float]) -> np.ndarray | None:
+        """The centre stands in a blocked cell with no free cell near it: the body centre's way out to free
+        space the goal is reachable from, as points from where it stands (straight, else back along its own
+        trail), or None."""
         o = self.odom
         cell = self._escape()
-        if cell is not None:
+        if cell is not None and self._connected(cell, goal):
             return np.array([[o.x, o.y], cell])
-        back = self._retrace()
+        back = self._retrace(goal)
         if back is not None:
             events.append(f"boxed in: going back the way it came ({len(back) - 1} hops)")
             return back
-        events.append("the robot is in a blocked cell with no free cell it can drive to")
+        events.append("the robot is in a blocked cell with no way out to free ground its goal is reachable from")
         return None
+
+    def _connected(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """Are these two points in the same connected free space of the planning grid?"""
+        g = self.grid
+        labels, _ = ndimage.label(~g.blocked)
+        (ra, ca), (rb, cb) = (tuple(int(v) for v in g.world_to_cell(*p)) for p in (a, b))
+        inside = all(0 <= r < g.rows and 0 <= c < g.cols for r, c in ((ra, ca), (rb, cb)))
+        return inside and labels[ra, ca] != 0 and labels[ra, ca] == labels[rb, cb]
 
     def _out_of_pocket(self, goal: tuple[float, float], res, events: list[str]):
         """No path from a free start (`no_path`: the start's free space is a pocket, walled by keep-outs and the
@@ -776,17 +804,14 @@ class AgentCore:
         hop's path of h is the centre's segment moved forward by the detector offset along it.
         """
         o = self.odom
-        start = self._nearest_free(o.x, o.y)
-        escape = None
-        if start is None:
-            escape = self._way_out(events)
-            if escape is None:
-                return None
-            start = (float(escape[-1, 0]), float(escape[-1, 1]))
         a = self.profile.detector_offset_m
         assert leg.approach is not None
         goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
         goal = self._nearest_free(*goal, search_m=0.03) or goal
+        begin = self._start_for(goal, events)
+        if begin is None:
+            return None
+        start, escape = begin
         res = get_planner("astar").plan(self.grid, start, goal)
         if not res.found and escape is None:
             out = self._out_of_pocket(goal, res, events)
@@ -913,7 +938,7 @@ class AgentCore:
             ox, oy = o.x + dist * math.cos(ang), o.y + dist * math.sin(ang)
             if not (x0 + 0.01 < ox < x1 - 0.01 and y0 + 0.01 < oy < y1 - 0.01):
                 continue
-            if any(math.hypot(ox - rx, oy - ry) < p.body_radius_m + 0.04 for rx, ry, _, _ in self.others.values()):
+            if any(math.hypot(ox - rx, oy - ry) < self._robot_reach(st) for rx, ry, _, st in self.others.values()):
                 continue
             if any(float(s.distance(ox, oy)) < 0.06 for s in self.known_shapes):
                 continue  # a known obstacle seen again (the cone's echo may come from off its axis)
@@ -924,6 +949,14 @@ class AgentCore:
             detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
             changed = True
         return changed
+
+    def _robot_reach(self, stamp_s: float) -> float:
+        """How far from another robot's last pose (of `stamp_s`) a range reading may be that robot: its body
+        and a little, and as far as it can have driven since (capped at 3 s: after 2 s it is planned round as a
+        silent robot anyway). A stale pose (its poses held up by a router's restart, say) left the robot mapped
+        as obstacles where it had moved to, and those walled its neighbour in for good."""
+        age = min(max(self.stamp_s - stamp_s, 0.0), 3.0) if stamp_s > -1e8 else 0.0  # never heard: its start
+        return self.profile.body_radius_m + 0.04 + 1.2 * self.safe_speed * age
 
     def _watch_progress(self, dt: float, events: list[str]) -> None:
         """A leg that has not moved the robot for `stuck_timeout_s` (boxed in by robots, keep-outs and
@@ -989,7 +1022,8 @@ class AgentCore:
             # passed over again only if found driving straight ahead: the pass again retraces the body's way
             # (found on a turn, h swept sideways to the mine over ground the body never took)
             f = Found(mx, my, o.phi, o.distance_m, o.h)
-            self.found = f if o.u_mps > 0.02 and abs(o.w_radps) < 0.2 else None  # straight ahead
+            f.curve = not (o.u_mps > 0.02 and abs(o.w_radps) < 0.2)  # not straight ahead: no second pass
+            self.found = f
             if abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3:  # turning on the spot
                 f.turn = math.copysign(1.0, o.w_radps)
                 if self._start_turn_look(f, events):

@@ -28,23 +28,26 @@ from pathlib import Path
 from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
 
 PLACEMENT = {"r1": "rob1", "r2": "rob2"}
+# 0.7 x 0.5 m: in the 0.6 x 0.4 m field of the first runs a detected mine's keep-out (0.23 m across for the body
+# centre) all but closed the 0.26 m band the centre may use, and half the seeds boxed a robot in for good
+# whatever the network did (in-process, no fault: seeds 7 and 8 ended at 0.22 and 0.58 coverage)
 SCENARIO = """
 name = "field-sweep"
 [field]
-width = 0.6
-height = 0.4
+width = 0.7
+height = 0.5
 [[mines]]
-x = 0.2
-y = 0.15
+x = 0.3
+y = 0.25
 [[mines]]
-x = 0.45
-y = 0.3
+x = 0.5
+y = 0.2
 [[robots]]
 id = "r1"
-start = [0.05, 0.05, 0.0]
+start = [0.08, 0.08, 0.0]
 [[robots]]
 id = "r2"
-start = [0.05, 0.35, 0.0]
+start = [0.08, 0.42, 0.0]
 [mission]
 kind = "sweep"
 planner = "astar"

@@ -19,15 +19,23 @@ from pathlib import Path
 
 import pytest
 
-from tests.system.fault_runs import COMPLETE_COVERAGE, FAULTS, PLACEMENT, SCENARIO, figure, one_run, summary
+from tests.system.fault_runs import (
+    COMPLETE_COVERAGE,
+    FAULTS,
+    PLACEMENT,
+    SCENARIO,
+    figure,
+    one_run,
+    partition_policy,
+    summary,
+)
 from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
 
-# Not part of `make test` yet: these missions across hosts under faults do not pass reliably. Measured on the
-# day's last commit (deploy/README.md): a robot walled in (by the other's last place and its own keep-outs in
-# this small field) reports its packages done without sweeping them and the gap rounds are spent in seconds, so
-# a mission can end at 10-30 % coverage; a mission under 30 % loss can outlast its deadline. `make test-faults`
-# runs them; they fail honestly instead of being marked expected-to-fail.
-pytestmark = [pytest.mark.timeout(400), pytest.mark.faults]
+# In `make test`: the 30 s partition, each router killed in turn, and the seeded fault runs (which include
+# clean missions, 10 % and 30 % loss and coordinator kills). The single-fault missions those runs already cover
+# carry the `faults` marker and are run by `make test-faults` (the whole system suite), to keep `make test`
+# within its 30 minutes on the 2-core machine.
+pytestmark = [pytest.mark.timeout(400)]
 MISSION_S = float(os.environ.get("SWARM_SYSTEM_MISSION_S", "150"))  # a loaded 2-core CI machine is slow
 @pytest.fixture
 def mission(tmp_path: Path) -> Iterator[FieldMission]:
@@ -46,6 +54,7 @@ def mission(tmp_path: Path) -> Iterator[FieldMission]:
 
 
 def _nothing_lost_or_doubled(m: FieldMission, state: dict) -> None:
+    assert state["coverage"] >= COMPLETE_COVERAGE, f"the mission ended at coverage {state['coverage']:.3f}"
     seen, acked = m.detections_seen(), m.acks_seen()
     assert seen, "the sweep detected nothing: the scenario has mines under the lanes"
     assert seen <= acked, f"detections never acknowledged: {sorted(seen - acked)}"
@@ -53,11 +62,10 @@ def _nothing_lost_or_doubled(m: FieldMission, state: dict) -> None:
     assert state["detections"] == len(seen), f"fused {state['detections']} of {len(seen)} distinct detections"
 
 
+@pytest.mark.faults
 def test_sweep_across_hosts_with_the_field_config(mission: FieldMission) -> None:
     mission.start()
     state = mission.wait_done(MISSION_S)
-    # coverage is the coordinator's own business (its mission tests); here: done, and nothing lost or doubled
-    assert state["coverage"] > 0.0
     _nothing_lost_or_doubled(mission, state)
 
 
@@ -81,19 +89,14 @@ def test_partition_of_the_base_station_mid_sweep(mission: FieldMission) -> None:
     assert not during, "the watcher is on the base station: it cannot have seen detections during the cut"
     # the policy: a robot's work goes back to the pool only once its lease has expired (robot_lost), and a robot
     # back with its package untaken goes on with the same task; what it swept meanwhile comes as a track
-    coord = [(e["t"], e["event"]) for e in events if "event" in e]
-    lost = {ev["robot"]: t for t, ev in coord if ev["kind"] == "robot_lost" and cut_at <= t}
-    assert lost, "the coordinator never noticed the partition"
-    for robot, t_lost in lost.items():
-        early = [ev["text"] for t, ev in coord if ev["kind"] == "task_assigned" and cut_at <= t < t_lost
-                 and ev["robot"] != robot]
-        assert not early, f"work handed out before {robot}'s lease expired: {early}"
-    back = [ev["text"] for t, ev in coord if "goes on with task" in ev["text"] and t >= healed_at]
-    tracks = [ev["text"] for t, ev in coord if ev["kind"] == "track" and t >= healed_at]
-    print(f"\nback to their tasks: {back}\ntracks: {tracks}")
-    assert tracks, "no robot handed over the ground it swept during the partition"
+    policy = partition_policy(mission, cut_at, healed_at)
+    print(f"\npartition policy: {policy}")
+    assert policy["lost"], "the coordinator never noticed the partition"
+    assert not policy["early"], f"work handed out before a lease expired: {policy['early']}"
+    assert policy["tracks"], "no robot handed over the ground it swept during the partition"
 
 
+@pytest.mark.faults
 @pytest.mark.parametrize("loss_pct", [10, 30])
 def test_loss_and_delay_on_the_base_station_link(mission: FieldMission, loss_pct: int) -> None:
     """50 ms each way and 10 % / 30 % loss on the radio link between the base station and the field, for the
@@ -130,6 +133,7 @@ def test_kill_9_each_router_in_turn(mission: FieldMission) -> None:
     _nothing_lost_or_doubled(mission, state)
 
 
+@pytest.mark.faults
 def test_coordinator_kill_9_and_restart_across_hosts(mission: FieldMission) -> None:
     """kill -9 the coordinator mid-sweep and start it again on the base station: its state comes back from its
     database, the agents (on other hosts) go on, and the mission completes with nothing lost or doubled."""
@@ -146,7 +150,7 @@ def test_coordinator_kill_9_and_restart_across_hosts(mission: FieldMission) -> N
 FAULT_RUNS = int(os.environ.get("SWARM_FAULT_RUNS", "20"))
 
 
-@pytest.mark.timeout(60 * FAULT_RUNS)
+@pytest.mark.timeout(90 * FAULT_RUNS)
 def test_seeded_fault_runs_all_complete_with_every_detection_delivered_once(tmp_path: Path) -> None:
     """The README's figure: FAULT_RUNS missions across the hosts, seed k and fault k % 7 (none, a 10 s partition
     of the base station, a robot host cut for 10 s, 10 % and 30 % loss with 50 ms on the base station's link, a
