@@ -69,6 +69,7 @@ class RobotState:
     lost_pending: bool = False  # gone, and nobody has reported since (its grace has not started)
     sigma_m: float = 0.0  # its odometry's own uncertainty, from its last pose
     token: bool = False  # its liveliness token is present
+    outbox: int = 0  # detections in its outbox not yet acknowledged, by its last status
     heard_since: float | None = None  # wall time of the first pose heard while its token is gone
     heard_wall: float | None = None  # wall time of its last pose (when the service gives one)
 
@@ -93,6 +94,7 @@ def travel_cost(robot_xy: np.ndarray, packages) -> np.ndarray:
 
 class Mission:
     RESEND_S = 1.0  # wall seconds between re-sends of an unacknowledged task
+    OUTBOX_WAIT_S = 60.0  # wall seconds the end waits for detections still in the robots' outboxes
     HEARD_ALIVE_S = 1.0  # wall seconds of poses that make a robot counted lost alive again
     SILENT_S = 3.0  # wall seconds without a pose that make a robot lost (its token's lease is 2 s in the field)
     GAP_ROUNDS = 3  # gap rounds that sweep something; after that the gaps left are taken as unreachable
@@ -127,6 +129,7 @@ class Mission:
         self.gap_rounds = 0
         self.futile_rounds = 0
         self.gap_mark: tuple[float, float] | None = None  # (coverage, mission time) when the last round began
+        self._pending_since: float | None = None  # wall time the end began waiting for outboxes
         self._gap_wall = -math.inf  # and the wall time (a lockstep run does many mission seconds per wall second)
         self.phase = "work"
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
@@ -296,6 +299,7 @@ class Mission:
             return
         self.stamp_s = max(self.stamp_s, st.stamp_s)
         rs.state = st.state
+        rs.outbox = st.outbox
         if rs.task is None or st.task_id != rs.task.task_id:
             return
         rs.acked = True
@@ -708,11 +712,27 @@ class Mission:
             elif not any(r.task is not None and r.task.kind != "home" for r in self.robots.values()):
                 open_c = [c for c in self.map.needs_look()
                           if self.looks.get(c.mine_id, 0) < MAX_LOOKS_PER_CANDIDATE]
-                if not open_c or not any(r.alive for r in self.robots.values()):
+                if (not open_c or not any(r.alive for r in self.robots.values())) and not self._outboxes_pending(wall_s):
                     self._finish()
         elif self.kind != "sweep" and all(r.finished for r in self.robots.values()):
             self._finish()
         return resend
+
+    def _outboxes_pending(self, wall_s: float) -> bool:
+        """A robot's last status says detections are still in its outbox (sent, not yet acknowledged: lost on
+        a lossy link, they are re-sent): the mission waits for them, up to OUTBOX_WAIT_S of wall time, so it does
+        not end with them unfused."""
+        pending = {r.robot: r.outbox for r in self.robots.values() if r.alive and r.outbox > 0}
+        if not pending:
+            self._pending_since = None
+            return False
+        if self._pending_since is None:
+            self._pending_since = wall_s
+            self._event("outbox_wait", f"waiting for detections still in outboxes: {pending}", "")
+        if wall_s - self._pending_since < self.OUTBOX_WAIT_S:
+            return True
+        self._event("outbox_given_up", f"finishing with detections never received: {pending}", "")
+        return False
 
     def _waiting_for_lost(self) -> bool:
         """The packages are done, but a robot went recently (within LOST_GRACE_S of mission time) or none is

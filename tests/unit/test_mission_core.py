@@ -242,3 +242,36 @@ def test_poses_are_heartbeats_a_lost_robot_heard_is_alive_and_a_silent_one_is_lo
     m.tick(20.0 + m.SILENT_S + 0.1)
     assert not m.robots["r2"].alive, "silent for SILENT_S with its token: not lost"
     assert any(e.kind == "robot_silent" and e.robot == "r2" for e in m.drain().events)
+
+
+def test_the_mission_does_not_end_while_a_robot_still_holds_detections_in_its_outbox(tmp_path):
+    """Seen in a fault run under 30 % loss: the mission was declared done with three detections still in an
+    agent's outbox (sent, lost, not yet re-sent). The end waits for the robots' statuses to show their outboxes
+    empty, up to OUTBOX_WAIT_S of wall time."""
+    m = _started(tmp_path)
+    for pid in list(m.alloc.packages):
+        m.alloc.state[pid] = "done"
+    m.cov.swept[:] = True  # all swept: the end is due
+    for rs in m.robots.values():
+        rs.task = None
+    m.on_status(Status(robot="r1", stamp_s=1.0, state="idle", outbox=3))
+    m.tick(10.0)
+    assert not m.done, "ended with 3 detections in r1's outbox"
+    assert any(e.kind == "outbox_wait" for e in m.drain().events)
+    m.tick(10.0 + m.OUTBOX_WAIT_S / 2)
+    assert not m.done
+    m.on_status(Status(robot="r1", stamp_s=2.0, state="idle", outbox=0))
+    m.tick(10.0 + m.OUTBOX_WAIT_S / 2 + 0.2)
+    assert m.done
+    # and an outbox that never empties (a robot whose detections cannot get through) holds the end only so long
+    m2 = _started(tmp_path, "m2.sqlite")
+    for pid in list(m2.alloc.packages):
+        m2.alloc.state[pid] = "done"
+    m2.cov.swept[:] = True
+    for rs in m2.robots.values():
+        rs.task = None
+    m2.on_status(Status(robot="r2", stamp_s=1.0, state="idle", outbox=1))
+    m2.tick(10.0)
+    assert not m2.done
+    m2.tick(10.0 + m2.OUTBOX_WAIT_S + 0.1)
+    assert m2.done and any(e.kind == "outbox_given_up" for e in m2.drain().events)
