@@ -434,7 +434,8 @@ class ObstacleRecord(Message):
 
 @message("map_update")
 class MapUpdate(Message):
-    """The fused map's objects, published on every change."""
+    """The fused map's objects, published on every change and at least every second (the agents take it as
+    the coordinator's heartbeat)."""
 
     stamp_s: float = f(lo=0.0)
     coverage: float = f(lo=0.0, hi=1.0)

@@ -1126,6 +1126,14 @@ class AgentCore:
         if self.retrace_floor is not None and math.hypot(o.x - self.retrace_end[0], o.y - self.retrace_end[1]) < 0.01:
             self.retrace_floor = None  # back where the way out ends: the safety margin holds again
         events: list[str] = []
+        if self.lifted is not None and not (self.legs and self.legs[0].kind == "scan"):
+            # a keep-out is lifted only while a pass of a look is under way (restored for the back-off between
+            # passes; the next pass lifts it again): one left lifted after a look ended another way let a trial's
+            # transit run over the mine it stood for
+            if self.backoff is None:
+                self.confirm_target = None
+                events.append("a keep-out left lifted with no look under way: restored")
+            self._restore_keepout()
         self._track_silent(events)
         detections: list[NewDetection] = []
         new_path: np.ndarray | None = None

@@ -97,6 +97,10 @@ def test_cone_distance_matches_a_dense_ray_fan(theta, half, circle, seg):
     ref = fan_min(0.0, 0.0, theta, half, circles, segments, rays=801)
     if math.isfinite(ref):
         assert got <= ref + 1e-9
+        if got < ref - (0.001 * ref + 1e-4):
+            # an edge met at a grazing angle near the wedge's side: the nearest point lies between two of the
+            # fan's rays, a finer fan must come within the bound (hypothesis found theta -1.88, half 0.56: 0.12 %)
+            ref = fan_min(0.0, 0.0, theta, half, circles, segments, rays=20001)
         assert got >= ref - (0.001 * ref + 1e-4)
     elif math.isfinite(got):
         # only a sliver between two fan rays can hide from the fan; a finer fan must find it nearby
