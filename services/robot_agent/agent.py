@@ -611,13 +611,20 @@ class AgentCore:
         events.append("the robot is in a blocked cell with no way out to free ground its goal is reachable from")
         return None
 
+    def _components(self, xs, ys) -> np.ndarray:
+        """The connected free space of the planning grid each point lies in (0: blocked or off the grid)."""
+        g = self.grid
+        labels = ndimage.label(~g.blocked)[0]
+        rr, cc = (np.atleast_1d(v) for v in g.world_to_cell(xs, ys))
+        inside = (rr >= 0) & (rr < g.rows) & (cc >= 0) & (cc < g.cols)
+        out = np.zeros(len(rr), dtype=np.int64)
+        out[inside] = labels[rr[inside], cc[inside]]
+        return out
+
     def _connected(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
         """Are these two points in the same connected free space of the planning grid?"""
-        g = self.grid
-        labels, _ = ndimage.label(~g.blocked)
-        (ra, ca), (rb, cb) = (tuple(int(v) for v in g.world_to_cell(*p)) for p in (a, b))
-        inside = all(0 <= r < g.rows and 0 <= c < g.cols for r, c in ((ra, ca), (rb, cb)))
-        return inside and labels[ra, ca] != 0 and labels[ra, ca] == labels[rb, cb]
+        la, lb = self._components([a[0], b[0]], [a[1], b[1]])
+        return bool(la != 0 and la == lb)
 
     def _out_of_pocket(self, goal: tuple[float, float], res, events: list[str]):
         """No path from a free start (`no_path`: the start's free space is a pocket, walled by keep-outs and the
@@ -650,15 +657,10 @@ class AgentCore:
         xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
         free = self.grid.is_free(xs, ys)
         if goal is not None:
-            labels, _ = ndimage.label(~self.grid.blocked)
-            g = self.grid
-            gr, gc = (int(v) for v in g.world_to_cell(*goal))
-            if not (0 <= gr < g.rows and 0 <= gc < g.cols) or labels[gr, gc] == 0:
+            lg = self._components([goal[0]], [goal[1]])[0]
+            if lg == 0:
                 return None
-            rr, cc = g.world_to_cell(xs, ys)
-            rr = np.clip(np.asarray(rr, dtype=int), 0, g.rows - 1)
-            cc = np.clip(np.asarray(cc, dtype=int), 0, g.cols - 1)
-            free = free & (labels[rr, cc] == labels[gr, gc])
+            free = free & (self._components(xs, ys) == lg)
         hits = np.flatnonzero(free)
         if not len(hits):
             return None
