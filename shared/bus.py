@@ -128,6 +128,7 @@ class Bus:
         self._decls: list[Any] = []
         self._recipes: dict[int, Callable[[], Any]] = {}  # id(declaration) -> how to declare it again
         self._lock = threading.Lock()
+        self._closing = threading.Event()  # set by close(): ends a get_one's asking again at once
         self.session = zenoh.open(conf)
         self._publishers: dict[str, zenoh.Publisher] = {}
 
@@ -139,6 +140,7 @@ class Bus:
         self.close()
 
     def close(self) -> None:
+        self._closing.set()
         with self._lock:
             decls, self._decls = self._decls, []
             self._recipes.clear()
@@ -267,10 +269,17 @@ class Bus:
         return out
 
     def get_one(self, selector: str, cls: type[M], *, timeout_s: float = 2.0) -> M:
-        replies = self.get(selector, cls, timeout_s=timeout_s)
-        if not replies:
-            raise BusError(f"query {selector}: no reply within {timeout_s} s")
-        return replies[0]
+        """The first valid reply within `timeout_s`. A query that ends at once without a reply is asked again
+        until then: for a moment after a queryable was declared anew (a restart, `redeclare`), the asker's
+        session may close a query at once as having no queryable (eclipse-zenoh/zenoh#2767, zenoh 1.10)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            replies = self.get(selector, cls, timeout_s=max(left, 0.05))
+            if replies:
+                return replies[0]
+            if deadline - time.monotonic() <= 0.05 or self._closing.wait(0.05):  # paced, not a busy loop
+                raise BusError(f"query {selector}: no reply within {timeout_s} s")
 
     # -- liveliness -------------------------------------------------------------------------------------------
     def token(self, key: str) -> zenoh.LivelinessToken:

@@ -89,6 +89,11 @@ class RobotProfile:
     path_gain: float = 12.0
     path_vmax_mps: float = 0.2
     turn_rate_radps: float = 4.0  # fastest turn on the spot (the body stays put; point h sweeps at a*w)
+    # the body over swept ground only: before the body would move onto ground the detector has not passed over,
+    # the robot stops and swings h over it, turning on the spot this far each side of its heading (0: off; the
+    # thesis robot's 12 cm body then runs over the 3.5 cm beside its 5 cm footprint on every lane)
+    swing_rad: float = 0.0
+    swing_step_m: float = 0.035  # the advance between two swings the lane spacing is made for (lane_swath_m)
 
     @property
     def max_wheel_linear_mps(self) -> float:
@@ -114,6 +119,18 @@ class RobotProfile:
     @property
     def swath_m(self) -> float:
         return 2.0 * self.detector_radius_m
+
+    @property
+    def lane_swath_m(self) -> float:
+        """The width a lane sweeps whole, lanes being this less the overlap apart: the footprint's, or with a
+        swing (`swing_rad`) the band h covers swinging a*sin(swing) to each side at stations `swing_step_m`
+        apart (the footprint's chord at the band's edge must be as long as a step). 14.3 cm for the thesis
+        robot swinging 50 degrees."""
+        if self.swing_rad <= 0.0:
+            return self.swath_m
+        r, half = self.detector_radius_m, self.swing_step_m / 2.0
+        chord = math.sqrt(max(r * r - half * half, 0.0))
+        return max(self.swath_m, 2.0 * (self.detector_offset_m * math.sin(self.swing_rad) + chord))
 
     def lead_at_m(self, lateral_m: float = 0.0) -> float:
         """How far ahead of the body a mine `lateral_m` off the detector's track is when it enters the footprint

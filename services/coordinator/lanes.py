@@ -67,15 +67,22 @@ class LaneParams:
     confirm_margin_m: float = 0.005  # a confirm look's half pass stops the body's front this short of the candidate
     look_coast_m: float = 0.005  # and allows for this much coasting after the stop
     step_m: float = 0.0025  # sampling step along a lane for the clearance checks (< margin_m)
+    sweep_radius_m: float = 0.0  # half the band a lane sweeps whole (0: the detector's radius; wider with a
+    # swing, RobotProfile.lane_swath_m)
+
+    @property
+    def band_m(self) -> float:
+        """Half the band one lane sweeps: what reach, end caps and slivers are planned with."""
+        return self.sweep_radius_m if self.sweep_radius_m > 0 else self.detector_radius_m
 
     @classmethod
     def from_profile(
         cls, profile: RobotProfile, lane_overlap_m: float, margin_m: float = 0.022
     ) -> LaneParams:
-        spacing = profile.swath_m - lane_overlap_m
+        spacing = profile.lane_swath_m - lane_overlap_m
         if spacing <= 0:
             raise ValueError(
-                f"lane overlap {lane_overlap_m} m must be less than the swath {profile.swath_m} m"
+                f"lane overlap {lane_overlap_m} m must be less than the swath {profile.lane_swath_m} m"
             )
         return cls(
             spacing_m=spacing,
@@ -86,6 +93,7 @@ class LaneParams:
             confirm_margin_m=profile.confirm_margin_m,
             look_coast_m=profile.look_coast_m,
             step_m=min(margin_m / 2, profile.detector_radius_m / 4),
+            sweep_radius_m=profile.lane_swath_m / 2.0,
         )
 
     @property
@@ -226,7 +234,7 @@ class LanePlanner:
             h = _with_neighbour(hf, self.axis) | _with_neighbour(hb, self.axis)
             if h.any():
                 dist = ndimage.distance_transform_edt(~h) * self.cell_m
-                reach = free & (dist <= self.params.detector_radius_m + 1e-9)
+                reach = free & (dist <= self.params.band_m + 1e-9)
             else:
                 reach = np.zeros_like(free)
             reach.setflags(write=False)
@@ -302,7 +310,7 @@ class LanePlanner:
         tgt = target.copy() if self.axis == "x" else target.T.copy()
         feas = [hf, hb] if self.axis == "x" else [hf.T, hb.T]
         nv, nu = tgt.shape
-        r_cells = self.params.detector_radius_m / self.cell_m
+        r_cells = self.params.band_m / self.cell_m
         kr = int(math.floor(r_cells + 1e-9))
         dvs = np.arange(-kr, kr + 1)
         widths = np.floor(np.sqrt(np.maximum(r_cells**2 - dvs.astype(float) ** 2, 0.0)) + 1e-9).astype(int)
@@ -373,7 +381,7 @@ class LanePlanner:
         uncovered = 0
         fill_lanes: list[Lane] = []
         if fill_gaps:
-            swept = footprint_mask(main, self.bounds, self.cell_m, self.params.detector_radius_m)
+            swept = footprint_mask(main, self.bounds, self.cell_m, self.params.band_m)
             fill_lanes, uncovered = self.fill(reachable & ~swept)
         packages = group_packages(
             rows,

@@ -17,7 +17,9 @@ from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.coordinator")
 TICK_S = 0.2  # wall seconds between housekeeping rounds (re-sends, map publication)
-REDECLARE_S = 5.0  # while no robot is heard, the subscriptions are declared anew this often
+REDECLARE_S = 5.0  # while a robot is silent, the subscriptions are declared anew this often
+REDECLARE_LATE_AFTER_S = 60.0  # ... and once every silent robot has been so for this long (gone for good?),
+REDECLARE_LATE_S = 30.0  # this often: each redeclaration drops the others' messages for a moment
 MAP_HEARTBEAT_S = 1.0  # the map goes out at least this often, changed or not: the agents' coordinator heartbeat
 CHECKPOINT_S = 2.0  # save coverage and the map at least this often, in wall seconds and in mission seconds (a
 # lockstep simulation runs many mission seconds per wall second: a crash must not lose more than this of work)
@@ -123,16 +125,26 @@ class CoordinatorService:
             self.bus.put(self.keys.map_update, m)
 
     def _maybe_redeclare(self, now: float) -> None:
-        """Every robot heard before and none for SILENT_S: every REDECLARE_S, the coordinator's subscriptions
-        are declared anew (shared/bus.py `redeclare`: a healed partition has left a client's declarations
-        unknown beyond its own router)."""
+        """A robot heard before and silent for SILENT_S (one of them or all): every REDECLARE_S (every
+        REDECLARE_LATE_S once the newest silence is REDECLARE_LATE_AFTER_S old), the coordinator's
+        subscriptions are declared anew (shared/bus.py `redeclare`: a healed partition has left a client's
+        declarations unknown beyond its own router). One robot's host cut and healed while the other robots
+        are heard is the case the all-silent rule missed: that robot's agent declares its own subscriptions
+        anew and hears the map again, but what it publishes may find no subscriber beyond its router."""
         with self.lock:
-            heard = [r.heard_wall for r in self.mission.robots.values() if r.heard_wall is not None]
-        if not heard or now - max(heard) < self.mission.SILENT_S or now - self.last_redeclare < REDECLARE_S:
+            if self.mission.done:
+                return
+            silent = [now - r.heard_wall for r in self.mission.robots.values()
+                      if r.heard_wall is not None and now - r.heard_wall >= self.mission.SILENT_S]
+        if not silent:
+            return
+        every = REDECLARE_S if min(silent) < REDECLARE_LATE_AFTER_S else REDECLARE_LATE_S
+        if now - self.last_redeclare < every:
             return
         self.last_redeclare = now
         n = self.bus.redeclare()
-        log.info("no robot heard for %.0f s: %d subscriptions declared anew", now - max(heard), n)
+        log.info("%d robot(s) silent for %.0f s or more: %d subscriptions declared anew", len(silent),
+                 min(silent), n)
 
     def run(self) -> int:
         last_ck = time.monotonic()

@@ -20,6 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from services.robot_agent.control.path_following import PathTrack, path_step
+from services.robot_agent.ground import GroundRecord
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner, smooth_path
 from services.robot_agent.planning._core import segments_free
@@ -62,6 +63,11 @@ def _is_disc(shape, radius_m: float) -> bool:
 
 
 TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
+GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground ahead is checked
+MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
+SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
+SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
+CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
 
 
 def _simplify(pts: np.ndarray, tol_m: float) -> np.ndarray:
@@ -242,6 +248,16 @@ class AgentCore:
         self._edt = None
         self._edt_version = -1
         self._turn_sign = 0.0  # the direction of the turn on the spot in progress (0: none)
+        # the body over swept ground only (profile.swing_rad > 0): the cells the detector's footprint has passed
+        # over or the body has stood on, in the odometry's frame (between two recent poses its error is the
+        # drift between them: millimetres); the headings of a swing under way; where the last one was made
+        self.ground = GroundRecord(scenario.field.bounds)
+        self.swing: list[float] = []
+        self._wedged_xy: tuple[float, float] | None = None  # where the safety stops' replans began
+        self._wedged_n = 0  # and how many there have been since, the body not getting 2 cm away
+        self.swing_xy: tuple[float, float] | None = None
+        self.swings = 0
+        self.unswept_steps = 0  # steps the body took onto ground no swing from there could reach
 
     # -- the world ------------------------------------------------------------------------------------------
     def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
@@ -336,6 +352,7 @@ class AgentCore:
             self.confirm_target = (float(task.goal[0]), float(task.goal[1]))
         self.lanes_done = self.lanes_skipped = 0
         self.gave_up = False
+        self.swing = []
         self.legs.clear()
         self.backoff = None
         self.found = None
@@ -1009,9 +1026,14 @@ class AgentCore:
             return False
         o = self.odom
         hx, hy = o.h
+        self.swing = []
         # the mine entered the footprint at its leading edge: half a footprint ahead of h along the motion
+        # (turning on the spot, h's: across the heading at a*w)
         vx = o.u_mps * math.cos(o.phi)
         vy = o.u_mps * math.sin(o.phi)
+        if abs(o.u_mps) < 0.02:
+            a = self.profile.detector_offset_m
+            vx, vy = -o.w_radps * a * math.sin(o.phi), o.w_radps * a * math.cos(o.phi)
         speed = math.hypot(vx, vy)
         lead = self.profile.detector_radius_m * 0.6
         mx, my = (hx + lead * vx / speed, hy + lead * vy / speed) if speed > 1e-3 else (hx, hy)
@@ -1174,7 +1196,11 @@ class AgentCore:
                     elif self.legs and self.legs[0].track is not None:
                         new_path = self._leg_path(self.legs[0])
                 self.checked_version = self.grid.version
-                u, w, gain, ex, ey, started = self._follow(events)
+                if self.swing:
+                    u, w, started = 0.0, self._swing_step(), None
+                else:
+                    u, w, gain, ex, ey, started = self._follow(events)
+                    u, w = self._guard_ground(u, w, events)
                 if started is not None:
                     new_path = started
                 u, w, stopped = self._safety_filter(u, w)
@@ -1188,9 +1214,23 @@ class AgentCore:
                         self.legs.popleft()
                     elif self.safety_streak >= 10 and self.legs:  # wedged: replan from here
                         self.safety_streak = 0
-                        events.append("safety stop: the body would touch an obstacle; replanning")
-                        if not self._detour(self.legs[0], events):
+                        o = self.odom
+                        if self._wedged_xy is None or math.hypot(o.x - self._wedged_xy[0], o.y - self._wedged_xy[1]) > 0.02:
+                            self._wedged_xy, self._wedged_n = (o.x, o.y), 0
+                        self._wedged_n += 1
+                        if self._wedged_n > MAX_WEDGED_REPLANS:
+                            # replanned again and again from the same place: the turns of each new start reset
+                            # the no-progress watchdog, and a fault run spent 2000 s so; the leg is given up
+                            self._wedged_xy, self._wedged_n = None, 0
+                            events.append(f"safety stop: {MAX_WEDGED_REPLANS} replans without getting away: "
+                                          "giving up the leg")
+                            if self.legs[0].kind == "lane":
+                                self.lanes_skipped += 1
                             self._drop_leg(events)
+                        else:
+                            events.append("safety stop: the body would touch an obstacle; replanning")
+                            if not self._detour(self.legs[0], events):
+                                self._drop_leg(events)
                 else:
                     self.safety_streak = 0
                 blocked_by_robot = self._yield_to_others() or (stopped and self._robot_close())
@@ -1394,22 +1434,97 @@ class AgentCore:
             return leg.full_path
         return leg.track.points if leg.track is not None else None
 
-    def _mark_swept(self) -> None:
-        """Mark the detector's footprint at h (shrunk by the odometry's uncertainty) as swept."""
+    def _disc_cells(self, x: float, y: float, radius_m: float):
+        """The grid's cells round (x, y): (rows, cols, inside), inside[i, j] for the cell centres within
+        `radius_m`; None off the grid. Cells off the grid (beyond the field) are not in it."""
         g = self.grid
-        hx, hy = self.odom.h
-        r = self.profile.detector_radius_m - min(self.odom.sigma_m, self.profile.detector_radius_m)
-        if r <= 0:
-            return
-        r0, c0 = (int(v) for v in g.world_to_cell(hx, hy))
-        k = int(math.ceil(r / g.cell_m))
+        r0, c0 = (int(v) for v in g.world_to_cell(x, y))
+        k = int(math.ceil(radius_m / g.cell_m)) + 1
         rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
         cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))
         if not len(rows) or not len(cols):
+            return None
+        cx, cy = g.cell_to_world(rows[:, None], cols[None, :])
+        return rows, cols, (cx - x) ** 2 + (cy - y) ** 2 <= radius_m * radius_m
+
+    def _mark_swept(self) -> None:
+        """Mark the detector's footprint at h (shrunk by the odometry's uncertainty) as swept; with a swing,
+        the footprint and the body's disc as ground the body may go on (`ground`)."""
+        hx, hy = self.odom.h
+        p = self.profile
+        r = p.detector_radius_m - min(self.odom.sigma_m, p.detector_radius_m)
+        if r > 0 and (cells := self._disc_cells(hx, hy, r)) is not None:
+            rows, cols, inside = cells
+            self.swept[np.ix_(rows, cols)] |= inside
+        if p.swing_rad <= 0.0:
             return
-        x, y = g.cell_to_world(rows[:, None], cols[None, :])
-        inside = (x - hx) ** 2 + (y - hy) ** 2 <= r * r
-        self.swept[np.ix_(rows, cols)] |= inside
+        self.ground.mark(hx, hy, p.detector_radius_m)
+        self.ground.mark(self.odom.x, self.odom.y, p.body_radius_m)
+
+    def _free_ahead(self, limit_m: float, needed_m: float) -> tuple[float, np.ndarray]:
+        """How far the body can go straight ahead with every cell it may touch on `ground` (in GROUND_STEP_M
+        steps, up to `limit_m`), and the offsets (n, 2: along the heading, across it, left +) from the body's
+        centre of the cells not on it that the body would touch within `needed_m`."""
+        o = self.odom
+        c, s_ = math.cos(o.phi), math.sin(o.phi)
+        free, lateral = None, []
+        for d in np.arange(GROUND_STEP_M, max(limit_m, needed_m) + 1e-9, GROUND_STEP_M):
+            dx, dy = self.ground.unknown(o.x + d * c, o.y + d * s_, self.profile.body_radius_m)
+            if len(dx):
+                if free is None:
+                    free = float(d) - GROUND_STEP_M
+                if d > needed_m + 1e-9:
+                    break
+                # offsets from the body's centre now, along the heading and across it (left +)
+                dx, dy = dx + d * c, dy + d * s_
+                lateral.append(np.column_stack([dx * c + dy * s_, -dx * s_ + dy * c]))
+            elif free is None and d >= limit_m:
+                break
+        return (limit_m if free is None else free), (np.concatenate(lateral) if lateral else np.zeros((0, 2)))
+
+    def _guard_ground(self, u: float, w: float, events: list[str]) -> tuple[float, float]:
+        """The body onto ground the detector has passed over only (profile.swing_rad > 0). Driving forward,
+        the speed is held to what stops the body within the ground known ahead; with none known ahead, the
+        robot stops and swings h over it: turning on the spot (the body moves nowhere) to swing_rad each side
+        it is needed on, and back. A place swung from already (the rest is beyond the detector's reach from
+        there: the end of a lane at an obstacle) lets the body creep on, counted in `unswept_steps`."""
+        p = self.profile
+        if p.swing_rad <= 0.0 or u <= 0.0:
+            return u, w
+        look = u * p.stopping_time_s + 2 * GROUND_STEP_M
+        free, lateral = self._free_ahead(look, 0.0)
+        if free >= look:
+            return u, w
+        if free >= 2 * GROUND_STEP_M:
+            return min(u, max(CREEP_MPS, (free - GROUND_STEP_M) / p.stopping_time_s)), w
+        o = self.odom
+        if self.swing_xy is not None and math.hypot(o.x - self.swing_xy[0], o.y - self.swing_xy[1]) < 0.003:
+            self.unswept_steps += 1
+            return min(u, CREEP_MPS), w
+        # swing each side the next step needs, both in one go, far enough to reach the cells' bearings (the
+        # body's flanks just ahead, off its start or a turn, lie near 90 degrees: beyond swing_rad)
+        _, off = self._free_ahead(0.0, p.swing_step_m)
+        bearing = np.arctan2(off[:, 1], off[:, 0])
+        swing = []
+        for side in (1.0, -1.0):
+            b = bearing[side * off[:, 1] > 0.01] * side
+            if len(b):
+                swing.append(o.phi + side * float(np.clip(b.max() - SWING_REACH_RAD, p.swing_rad, SWING_MAX_RAD)))
+        if not swing:
+            swing = [o.phi + p.swing_rad, o.phi - p.swing_rad]
+        self.swing = swing + [o.phi]
+        self.swing_xy = (o.x, o.y)
+        self.swings += 1
+        return 0.0, self._swing_step()
+
+    def _swing_step(self) -> float:
+        """The turn on the spot of the swing under way (0 when it has ended)."""
+        while self.swing:
+            turn = self._turn_to(self.swing[0])
+            if turn is not None:
+                return turn
+            self.swing.pop(0)
+        return 0.0
 
     def _over_swept(self, leg: Leg) -> bool:
         """Does the rest of this leg's path (h and the body behind it) lie over ground already swept?"""

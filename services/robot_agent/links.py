@@ -22,6 +22,8 @@ OnTelemetry = Callable[[Telemetry], None]
 class Link(ABC):
     """A robot's tick source and command sink."""
 
+    over_bus = False  # its ticks come on a bus subscription (declared anew when they stop: Bus.redeclare)
+
     @abstractmethod
     def start(self, on_telemetry: OnTelemetry) -> None:
         """Begin delivering each tick's Telemetry to `on_telemetry` (from any thread)."""
@@ -40,6 +42,8 @@ class Link(ABC):
 
 class SimLink(Link):
     """Telemetry from the simulator on FLEET/robot/ID/telemetry, commands on FLEET/robot/ID/cmd."""
+
+    over_bus = True
 
     def __init__(self, bus: Bus, robot_id: str):
         self.bus = bus

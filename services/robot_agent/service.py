@@ -84,7 +84,7 @@ class AgentService:
         if not self.track.listening:
             self._coordinator(True)
 
-    def _maybe_redeclare(self, now: float) -> None:
+    def _maybe_redeclare(self, now: float, *, why: str = "nothing from the coordinator") -> None:
         """Nothing heard from the coordinator: every REDECLARE_S, this agent's subscriptions are declared anew
         (shared/bus.py `redeclare`: a healed partition has left them unknown beyond this host's router). In a
         thread of its own: telemetry may come on a subscription's callback, which must not undeclare itself."""
@@ -96,7 +96,7 @@ class AgentService:
         def run() -> None:
             try:
                 n = self.bus.redeclare()
-                log.info("%s: nothing from the coordinator: %d subscriptions declared anew", self.robot, n)
+                log.info("%s: %s: %d subscriptions declared anew", self.robot, why, n)
             finally:
                 self.redeclaring.clear()
 
@@ -199,8 +199,14 @@ class AgentService:
                 log.warning("%s: link silent for %.1f s", self.robot, timeout)
                 self.bus.put(self.keys.robot(self.robot, "status"), status)
             if silent:  # no ticks drive the outbox now: keep re-sending from here
-                for det in self.outbox.due(time.monotonic()):
+                now = time.monotonic()
+                for det in self.outbox.due(now):
                     self.bus.put(self.keys.robot(self.robot, "detection"), det)
+                heard = self.coordinator_heard
+                if heard is not None and now - heard > COORDINATOR_SILENT_S:
+                    self._coordinator(False)
+                if self.link.over_bus:  # a simulated robot's telemetry may be what a healed cut left undeclared
+                    self._maybe_redeclare(now, why="no telemetry")
         self.link.close()
         self.outbox.close()
         return 0

@@ -25,6 +25,8 @@ from shared.messages import Command, Event, MissionState
 from shared.scenario import Scenario
 
 log = logging.getLogger("swarm.sim")
+LATE_SILENT_S = 3.0  # wall seconds of late answers from a robot alive that make the subscriptions suspect
+REDECLARE_S = 5.0  # ... and then they are declared anew this often
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,8 @@ class SimService:
         self.alive: set[str] = set()
         self.answered: dict[str, int] = {}
         self.late_commands = 0
+        self.late_since: dict[str, float] = {}  # robot -> wall time since which each tick found it late
+        self.last_redeclare = -1e9
         self.cond = threading.Condition()
         self.stop = threading.Event()
         self.mission_done = False
@@ -181,6 +185,22 @@ class SimService:
         finally:
             self.close_hil()
 
+    def _maybe_redeclare(self, late: list[str], now: float) -> None:
+        """A robot alive (its token) whose commands have not come for LATE_SILENT_S: every REDECLARE_S, the
+        simulator's subscriptions are declared anew (shared/bus.py `redeclare`: a healed cut has left a
+        client's declarations unknown beyond its own router; the agent's commands would find no subscriber)."""
+        for r in list(self.late_since):
+            if r not in late:
+                del self.late_since[r]
+        for r in late:
+            self.late_since.setdefault(r, now)
+        stuck = [r for r, t in self.late_since.items() if now - t >= LATE_SILENT_S]
+        if stuck and now - self.last_redeclare >= REDECLARE_S:
+            self.last_redeclare = now
+            n = self.bus.redeclare()
+            log.info("no command from %s for %.0f s: %d subscriptions declared anew", ", ".join(sorted(stuck)),
+                     LATE_SILENT_S, n)
+
     def _run(self) -> int:
         if self.opts.lockstep:
             self._wait_start()
@@ -210,6 +230,7 @@ class SimService:
                         self.late_commands += len(late)
                     self.core.late_commands = self.late_commands
                     self.core.step()
+                self._maybe_redeclare(late, time.monotonic())
             else:
                 with self.cond:
                     self.core.step()

@@ -117,11 +117,21 @@ def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, t
             and out["outbox_pending"] == 0
             and out.get("fused") == len(seen)
         )
+        if not (out["nothing_lost"] and out.get("coverage", 0.0) >= COMPLETE_COVERAGE):
+            out["last_events"] = last_events(m)  # CI shows the assertion, not the logs: what the coordinator said
     finally:
         m.stop()
         topo.close()
     out["wall_s"] = round(time.monotonic() - t0, 1)
     return out
+
+
+def last_events(m: FieldMission, n: int = 25) -> list[str]:
+    """The coordinator's last `n` events (mission time, text), seen by the watcher on the base station."""
+    assert m.watch is not None
+    with m.watch.cond:
+        evs = [e["event"] for e in m.watch.events if "event" in e]
+    return [f"{ev.get('stamp_s', 0.0):.0f} {ev['text']}" for ev in evs[-n:]]
 
 
 def partition_policy(m: FieldMission, cut_at: float, healed_at: float) -> dict:

@@ -785,3 +785,79 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
     assert math.hypot(x - 0.2, y - 0.15) < 0.03, (f"stuck in the pocket, h at ({x:.3f}, {y:.3f}): "
                                                  f"{run.events['r1'][-6:]}")
     assert run.agents["r1"].task_state == "done" and not run.collisions()
+
+
+SIDE_MINE = """
+name = "side-mine"
+[field]
+width = 0.9
+height = 0.4
+[[mines]]
+x = %f
+y = %f
+[[robots]]
+id = "r1"
+start = [0.1, 0.2, 0.0]
+profile = "%s"
+[mission]
+kind = "sweep"
+"""
+
+
+@pytest.mark.parametrize("profile", ["thesis-robot", "thesis-robot-swing"])
+def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(profile):
+    """A mine 4-5 cm beside a lane's track lies under the 12 cm body but outside the 5 cm footprint: the
+    thesis robot driving straight runs over it undetected. Swinging (profile.swing_rad), the robot stops
+    before its body enters ground the detector has not passed over and turns h over it: the mine is found and
+    never run over. The body's cells are checked against the agent's own ground record on every tick."""
+    found = run_over = 0
+    swings = []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        mine = (0.5 + rng.uniform(-0.03, 0.03), 0.2 + rng.choice([-1, 1]) * rng.uniform(0.04, 0.05))
+        sc = scenario(SIDE_MINE % (mine[0], mine[1], profile))
+        task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.25, 0.2, 0.75, 0.2),))
+        run = drive(sc, [task], seed=seed, max_ticks=3000)
+        run_over += bool(run.known_run_overs or run.unknown_run_overs)
+        found += any(d.kind == "metal" and math.hypot(d.x - mine[0], d.y - mine[1]) < 0.05
+                     for _, d in run.detections["r1"])
+        swings.append(run.agents["r1"].swings)
+    print(f"\n{profile}: 10 runs, {found} found, {run_over} run over, swings per run {swings}")
+    if profile == "thesis-robot":
+        assert run_over >= 8, "the straight lane no longer runs over a mine beside its footprint: the test's premise"
+    else:
+        assert run_over == 0, f"{run_over} of 10 runs drove the body over the mine beside the track"
+        assert found >= 9, f"the swing found the mine beside the track in {found} of 10 runs"
+
+
+def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
+    """On every tick of a lane and the transits round it, the cells under the body's disc were under the
+    footprint before (or under the body, from its start): the agent's own record, and what the sim's true
+    poses say of it (a mine on any cell the body newly covers would have been under the footprint first)."""
+    sc = scenario(SIDE_MINE % (0.88, 0.02, "thesis-robot-swing"))  # the mine out of the way
+    task = Task(task_id="sweep", robot="r1", kind="sweep",
+                lanes=((0.25, 0.2, 0.75, 0.2), (0.75, 0.32, 0.25, 0.32)))
+    passed = None
+    bad = []
+
+    def on_tick(tick, run):
+        nonlocal passed
+        a = run.agents["r1"]
+        g = a.grid
+        t = run.sim.truth().robots[0]
+        cx, cy = a.ground.centres()
+        body = (cx - t.x) ** 2 + (cy - t.y) ** 2 <= (a.profile.body_radius_m - 0.004) ** 2
+        if passed is None:
+            passed = body.copy()
+        hx = t.x + a.profile.detector_offset_m * math.cos(t.phi)
+        hy = t.y + a.profile.detector_offset_m * math.sin(t.phi)
+        new = body & ~passed
+        if new.any():
+            bad.append((tick, int(new.sum())))
+        passed |= body | ((cx - hx) ** 2 + (cy - hy) ** 2 <= a.profile.detector_radius_m ** 2)
+
+    run = drive(sc, [task], seed=3, max_ticks=6000, on_tick=on_tick)
+    a = run.agents["r1"]
+    assert a.lanes_done == 2, run.events["r1"][-10:]
+    assert a.swings > 5
+    assert not bad, f"the body went on {sum(n for _, n in bad)} cells never under the footprint, first {bad[:5]}"
