@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.kinematics import load_profile
 from shared.scenario import Scenario, parse_scenario
 
 
@@ -30,12 +31,17 @@ class Trial:
     width_m: float | None = None
     height_m: float | None = None
     scenario: str | None = None  # a scenario file instead of a random field (robots, mines, obstacles unused)
+    profile: str = "thesis-robot"  # every robot's (shared/profiles): "thesis-robot-swing" sweeps swinging
+
+    def __post_init__(self) -> None:
+        load_profile(self.profile)  # an unknown name fails here, not in a worker
 
     @property
     def name(self) -> str:
         if self.scenario:
             return f"{self.scenario.rsplit('/', 1)[-1].removesuffix('.toml')}-seed{self.seed}"
-        return f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
+        name = f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
+        return name if self.profile == "thesis-robot" else f"{name}-{self.profile.removeprefix('thesis-robot-')}"
 
 
 def trial_set(n: int = 10, *, first_seed: int = 1) -> list[Trial]:
@@ -67,7 +73,7 @@ def scenario_text(t: Trial) -> str:
         y = 0.1 + i * spacing
         gx, gy = float(rng.uniform(0.6 * w, w - 0.15)), float(rng.uniform(0.15, h - 0.15))
         lines += ["[[robots]]", f'id = "r{i + 1}"', f"start = [0.1, {y:.3f}, 0.0]",
-                  f"goal = [{gx:.3f}, {gy:.3f}]"]
+                  f"goal = [{gx:.3f}, {gy:.3f}]", f'profile = "{t.profile}"']
     planner = "potential" if t.kind == "explore" else "astar"
     lines += ["[mission]", f'kind = "{t.kind}"', f'planner = "{planner}"']
     return "\n".join(lines) + "\n"
@@ -80,6 +86,9 @@ def trial_scenario(t: Trial) -> Scenario:
         from shared.scenario import load_scenario
 
         sc = load_scenario(t.scenario)
+        if t.profile != "thesis-robot":
+            sc = dataclasses.replace(sc, robots=tuple(dataclasses.replace(r, profile=t.profile) for r in sc.robots),
+                                     profiles={})
         return sc if t.kind == sc.mission.kind else dataclasses.replace(
             sc, mission=dataclasses.replace(sc.mission, kind=t.kind))
     return parse_scenario(tomllib.loads(scenario_text(t)), source=f"<trial {t.name}>")
@@ -95,7 +104,7 @@ def run_trial(t: Trial) -> dict:
     doc = score(sc, res.state, res.truth, res.map, wall_time_s=res.wall_time_s, completed=res.state.done)
     doc["mines_run_over_known"] = res.mines_run_over_known
     doc["trial"] = {"seed": t.seed, "robots": t.robots, "mines": t.mines, "obstacles": t.obstacles,
-                    "kind": t.kind}
+                    "kind": t.kind, "profile": t.profile}
     doc["free_area_m2"] = round(sc.resolved().free_area_m2(), 4)
     return doc
 

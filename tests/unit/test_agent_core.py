@@ -843,7 +843,6 @@ def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
     def on_tick(tick, run):
         nonlocal passed
         a = run.agents["r1"]
-        g = a.grid
         t = run.sim.truth().robots[0]
         cx, cy = a.ground.centres()
         body = (cx - t.x) ** 2 + (cy - t.y) ** 2 <= (a.profile.body_radius_m - 0.004) ** 2
