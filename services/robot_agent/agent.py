@@ -26,7 +26,7 @@ from services.robot_agent.planning import get_planner, smooth_path
 from services.robot_agent.planning._core import segments_free
 from shared.geometry import Circle
 from shared.grid import OccupancyGrid
-from shared.kinematics import RobotProfile, limit_wheels, wrap_angle
+from shared.kinematics import RobotProfile, limit_wheels, uw_from_wheels, wrap_angle
 from shared.messages import Command, Pose, Status, Task, Telemetry, Trace
 from shared.scenario import RobotSpec, Scenario
 
@@ -67,6 +67,7 @@ GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground 
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
 SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
 SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
+MAX_ENCODER_GAP_TICKS = 600  # a longer gap (a firmware reset may restart its counts) is not bridged
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
 
 
@@ -253,6 +254,8 @@ class AgentCore:
         # drift between them: millimetres); the headings of a swing under way; where the last one was made
         self.ground = GroundRecord(scenario.field.bounds)
         self.swing: list[float] = []
+        self.last_enc: tuple[int, int, int] | None = None  # (tick, enc_l, enc_r) of the last telemetry
+        self.encoder_gaps = 0  # gaps in the ticks bridged with the encoders' counts
         self._wedged_xy: tuple[float, float] | None = None  # where the safety stops' replans began
         self._wedged_n = 0  # and how many there have been since, the body not getting 2 cm away
         self.swing_xy: tuple[float, float] | None = None
@@ -1142,7 +1145,7 @@ class AgentCore:
         self.tick = tel.tick
         self.battery_v = tel.battery_v
         self.link_ok = True
-        self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
+        self._odometry(tel, dt)
         self._mark_swept()
         o = self.odom
         if not self.trail or math.hypot(o.x - self.trail[-1][0], o.y - self.trail[-1][1]) >= TRAIL_STEP_M:
@@ -1433,6 +1436,21 @@ class AgentCore:
         if leg.full_path is not None:
             return leg.full_path
         return leg.track.points if leg.track is not None else None
+
+    def _odometry(self, tel: Telemetry, dt: float) -> None:
+        """One tick of odometry from the wheel speeds; after ticks that did not come (a link's gap), from the
+        encoders' counts since the last one that did (the speeds times a capped dt lost the motion of the gap:
+        a robot turning when its router was killed came back with its heading 0.5 rad off, and mapped the
+        field's edge as obstacles inside it)."""
+        last, self.last_enc = self.last_enc, (tel.tick, tel.enc_l, tel.enc_r)
+        if (last is not None and tel.tick > last[0] + 1 and (tel.enc_l, tel.enc_r) != (0, 0)
+                and tel.tick - last[0] <= MAX_ENCODER_GAP_TICKS):
+            per_count = 2.0 * math.pi / self.profile.encoder_counts_per_rev
+            self.odom.update_turned((tel.enc_l - last[1]) * per_count, (tel.enc_r - last[2]) * per_count)
+            self.odom.u_mps, self.odom.w_radps = uw_from_wheels(tel.wheel_r_radps, tel.wheel_l_radps, self.profile)
+            self.encoder_gaps += 1
+            return
+        self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
 
     def _disc_cells(self, x: float, y: float, radius_m: float):
         """The grid's cells round (x, y): (rows, cols, inside), inside[i, j] for the cell centres within

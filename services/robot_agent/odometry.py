@@ -32,6 +32,18 @@ class Odometry:
         self.distance_m += ds
         self.sigma_m = self.profile.odometry_drift_per_m * self.distance_m
 
+    def update_turned(self, turn_l_rad: float, turn_r_rad: float) -> None:
+        """Integrate what the wheels turned over a stretch of ticks that did not come (their telemetry lost
+        on the link): one arc from the encoders' counts, so the pose follows the robot across the gap (its
+        watchdog stops it within 0.3 s, but a turn on the spot turns 0.6 rad meanwhile)."""
+        ds, dth = uw_from_wheels(turn_r_rad, turn_l_rad, self.profile)
+        mid = self.phi + dth / 2.0
+        self.x += ds * math.cos(mid)
+        self.y += ds * math.sin(mid)
+        self.phi = float(wrap_angle(self.phi + dth))
+        self.distance_m += abs(ds) + abs(dth) * self.profile.wheel_separation_m / 2
+        self.sigma_m = self.profile.odometry_drift_per_m * self.distance_m
+
     @property
     def h(self) -> tuple[float, float]:
         hx, hy = point_h(self.x, self.y, self.phi, self.profile.detector_offset_m)

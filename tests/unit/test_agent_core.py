@@ -21,7 +21,7 @@ from services.robot_agent.agent import AgentCore
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
-from shared.kinematics import RobotProfile
+from shared.kinematics import RobotProfile, wrap_angle
 from shared.messages import Task, Telemetry
 from shared.scenario import Scenario, parse_scenario
 
@@ -860,3 +860,33 @@ def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
     assert a.lanes_done == 2, run.events["r1"][-10:]
     assert a.swings > 5
     assert not bad, f"the body went on {sum(n for _, n in bad)} cells never under the footprint, first {bad[:5]}"
+
+
+@pytest.mark.parametrize("turning", [True, False])
+def test_odometry_follows_the_robot_across_a_gap_in_its_telemetry(turning):
+    """Ticks whose telemetry never reaches the agent (a link's gap, a router killed): the robot goes on with
+    its last command (or its watchdog stops it), and the agent bridges the gap with the encoders' counts: its
+    pose ends as near the truth as with no gap. Integrating the next tick's speeds over a capped dt instead
+    lost the gap's motion: 0.5 rad of a turn on the spot, and the field's edge was mapped as obstacles."""
+
+    def run(lost: range) -> tuple[float, float, int]:
+        sc = scenario(ONE_MINE % (0.85, 0.05))
+        sim = SimCore(sc, seed=1)
+        agent = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+        u, w = (0.0, 2.5) if turning else (0.1, 0.3)
+        for tick in range(40):
+            for tel in sim.telemetries():
+                if tick not in lost:
+                    agent.on_telemetry(tel)
+            sim.set_command("r1", u, w)
+            sim.step()
+        for tel in sim.telemetries():
+            agent.on_telemetry(tel)
+        t, o = sim.truth().robots[0], agent.odom
+        return abs(float(wrap_angle(o.phi - t.phi))), math.hypot(o.x - t.x, o.y - t.y), agent.encoder_gaps
+
+    dphi0, dxy0, _ = run(range(0))
+    dphi, dxy, gaps = run(range(20, 26))  # six ticks lost: longer than the dt cap of five
+    assert gaps == 1
+    assert dphi < dphi0 + 0.01, (dphi, dphi0)
+    assert dxy < dxy0 + 0.002, (dxy, dxy0)
