@@ -787,21 +787,7 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
     assert run.agents["r1"].task_state == "done" and not run.collisions()
 
 
-SIDE_MINE = """
-name = "side-mine"
-[field]
-width = 0.9
-height = 0.4
-[[mines]]
-x = %f
-y = %f
-[[robots]]
-id = "r1"
-start = [0.1, 0.2, 0.0]
-profile = "%s"
-[mission]
-kind = "sweep"
-"""
+SIDE_MINE = ONE_MINE.replace('start = [0.1, 0.2, 0.0]\n', 'start = [0.1, 0.2, 0.0]\nprofile = "%s"\n')  # and a profile
 
 
 @pytest.mark.parametrize("profile", ["thesis-robot", "thesis-robot-swing"])
