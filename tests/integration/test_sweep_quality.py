@@ -18,7 +18,7 @@ import pytest
 from services.trials import Trial, run_trials, trial_set
 from tests.conftest import REPO
 
-# the fixture runs 22 whole missions (two workers), about 20 minutes on this machine: `make test-trials` runs
+# the fixtures run 32 whole missions (two workers), about 30 minutes on this machine: `make test-trials` runs
 # them; `make test` runs the arena test below in a separate, quick form
 pytestmark = [pytest.mark.trials, pytest.mark.timeout(3600)]
 
@@ -77,3 +77,25 @@ def test_sweep_of_the_thesis_arena_two_seeds(results):
         assert s["coverage"] >= 0.99, s
         assert s["mines_run_over_known"] == 0, s
         assert s["mines_found"] >= 2, s
+
+
+@pytest.fixture(scope="module")
+def swing_results() -> list[dict]:
+    return run_trials([dataclasses.replace(t, profile="thesis-robot-swing") for t in trial_set(10)])
+
+
+def test_the_swing_sweep_keeps_the_body_off_ground_no_detector_swept(results, swing_results):
+    """The same ten fields with the swing profile (the body only on ground its detector has passed over):
+    runs over mines nobody had detected fall to a tenth of the straight lanes' at most, none over a detected
+    one. Its coverage within the 1800 s limit is printed, not asserted: the swing is slow (open)."""
+    print("\nswing sweep: field, coverage, found, FA, collisions, run-overs (all / of detected), done")
+    for s in swing_results:
+        print(f"{s['scenario']:32s} {s['coverage']:.3f}  {s['mines_found']:2d}/{s['mines_true']:<2d}  "
+              f"{s['false_alarms']:2d}  {s['collisions']:2d}  {s['mines_run_over']:3d} / {s['mines_run_over_known']}  "
+              f"{s['completed']}")
+    for s in swing_results:
+        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
+    straight = sum(s["mines_run_over"] for s in results["sweep"])
+    swing = sum(s["mines_run_over"] for s in swing_results)
+    assert swing <= max(2, straight / 10), f"the swing ran over {swing} mines, the straight lanes {straight}"
+    assert sum(s["collisions"] for s in swing_results) <= 2
