@@ -254,7 +254,6 @@ class AgentCore:
         # drift between them: millimetres); the headings of a swing under way; where the last one was made
         self.ground = GroundRecord(scenario.field.bounds)
         self.swing: list[float] = []
-        self.own_found: list[tuple[float, float, float]] = []  # mines it detected: (x, y, body centre's distance)
         self.last_enc: tuple[int, int, int] | None = None  # (tick, enc_l, enc_r) of the last telemetry
         self.encoder_gaps = 0  # gaps in the ticks bridged with the encoders' counts
         self._wedged_xy: tuple[float, float] | None = None  # where the safety stops' replans began
@@ -675,18 +674,6 @@ class AgentCore:
         if len(pts) < 2:
             return None
         pts.reverse()
-        if self.own_found:
-            # not back over the approach to a mine this robot found: the trail of the approach (and of the
-            # coast past the detection) comes as near the mine as the detector's lead let the body, and
-            # retracing it, with the odometry's error and a coast past the trail's points, ran a trial's body
-            # over the mine, twice
-            f = np.asarray(self.own_found, dtype=float)
-            zone = self.profile.body_radius_m + self.profile.keepout_radius_m + self.profile.plan_margin_m
-            now = np.hypot(f[:, 0] - o.x, f[:, 1] - o.y)
-            near = np.maximum(f[:, 2] + 0.01, np.minimum(now, zone) - 0.002)  # no nearer than it stands now
-            pts = [p for p in pts if not (np.hypot(f[:, 0] - p[0], f[:, 1] - p[1]) < near).any()]
-            if len(pts) < 2:
-                return None
         xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
         free = self.grid.is_free(xs, ys)
         if goal is not None:
@@ -1054,7 +1041,6 @@ class AgentCore:
         lead = self.profile.detector_radius_m * 0.6
         mx, my = (hx + lead * vx / speed, hy + lead * vy / speed) if speed > 1e-3 else (hx, hy)
         detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
-        self.own_found.append((mx, my, math.hypot(o.x - mx, o.y - my)))
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
         self.on_known_mine(mx, my)
         self.backoff = (mx, my)
