@@ -25,10 +25,6 @@ class GroundRecord:
                               dtype=bool)
         self._half = HALF_DIAGONAL * cell_m
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.known.shape  # type: ignore[return-value]
-
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
         """(x, y) of every cell's centre, each of the raster's shape."""
         rows, cols = np.indices(self.known.shape)
