@@ -99,9 +99,12 @@ def _loop_erased(pts: np.ndarray, stop: np.ndarray, bad: np.ndarray, join_m: flo
     comes first. With join_m, its loops are left out: from each point on to the oldest point within join_m of
     it among the next `window` (the trail came by there and went on, then came back, as a back-off does over
     the approach it backs out of). Indices into `pts`."""
+    if join_m <= 0:
+        ends = np.flatnonzero(stop | bad)
+        return list(range(int(ends[0]) + 1)) if len(ends) and not bad[ends[0]] else []
     out, i, n = [0], 0, len(pts)
     while not stop[i] and not bad[i] and i < n - 1:
-        rest = pts[i + 1 : i + 1 + window] if join_m > 0 else pts[:0]
+        rest = pts[i + 1 : i + 1 + window]
         near = np.flatnonzero(np.hypot(rest[:, 0] - pts[i, 0], rest[:, 1] - pts[i, 1]) < join_m)
         i = i + 1 + (int(near[-1]) if len(near) else 0)
         out.append(i)
@@ -706,9 +709,10 @@ class AgentCore:
             # the trail may have taken the body over a mine found since (undetected then): the way back comes
             # no nearer a known mine than the body stands now, unless clear of its keep-out
             m = np.asarray(mines, dtype=float)
-            near = np.hypot(pts[:, 0, None] - m[None, :, 0], pts[:, 1, None] - m[None, :, 1]).min(axis=1)
-            now = float(np.hypot(m[:, 0] - o.x, m[:, 1] - o.y).min())
-            bad = near < min(now, self.profile.body_radius_m + self.profile.keepout_radius_m) - 0.002
+            d = np.hypot(pts[:, 0, None] - m[None, :, 0], pts[:, 1, None] - m[None, :, 1])
+            now = np.minimum(np.hypot(m[:, 0] - o.x, m[:, 1] - o.y),
+                             self.profile.body_radius_m + self.profile.keepout_radius_m)
+            bad = (d < now[None, :] - 0.002).any(axis=1)
         idx = (_loop_erased(pts, free, bad, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
                or _loop_erased(pts, free, bad))  # a loop left out may cut off the way its ground led
         if not idx:

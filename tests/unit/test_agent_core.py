@@ -919,3 +919,22 @@ def test_a_retrace_does_not_go_back_over_a_mine_found_after_the_body_passed_it()
         pts = np.vstack([np.linspace(p, q, 20) for p, q in zip(path[:-1], path[1:], strict=True)])
         nearest = float(np.hypot(pts[:, 0] - 0.5, pts[:, 1] - 0.13).min())
         assert nearest >= min(stands, 0.095) - 0.003, (goal, nearest, stands)
+
+
+def test_a_retrace_keeps_its_distance_from_every_known_mine_not_only_the_nearest():
+    """Standing inside one keep-out's margin (a mine 4 cm away) must not let the way back come within 6 cm of
+    another mine, that its body went over undetected on the way in: each known mine keeps its own distance."""
+    sc = scenario(ONE_MINE % (0.5, 0.16))
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    trail = [(x, 0.1) for x in np.arange(0.1, 0.8, 0.005)]  # its body's edge over the mine at (0.5, 0.16)
+    trail += [(0.8, y) for y in np.arange(0.1, 0.3, 0.005)]
+    trail += [(x, 0.3) for x in np.arange(0.8, 0.5499, -0.005)]
+    a.trail.extend((float(x), float(y)) for x, y in trail)
+    a.odom.x, a.odom.y = a.trail[-1]
+    for m in ((0.5, 0.16), (0.45, 0.3), (0.55, 0.26)):  # the last 4 cm from where it stands
+        a.on_known_mine(*m)
+    path = a._retrace((0.15, 0.2))
+    if path is not None:
+        pts = np.vstack([np.linspace(p, q, 20) for p, q in zip(path[:-1], path[1:], strict=True)])
+        nearest = float(np.hypot(pts[:, 0] - 0.5, pts[:, 1] - 0.16).min())
+        assert nearest >= 0.095 - 0.003, nearest
