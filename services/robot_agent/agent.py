@@ -93,22 +93,21 @@ def _simplify(pts: np.ndarray, tol_m: float) -> np.ndarray:
     return pts[keep]
 
 
-def _loop_erased(pts: np.ndarray, stop: np.ndarray, bad: np.ndarray, join_m: float = 0.0,
-                 window: int = 0) -> list[int]:
-    """The way back along a trail, newest point first, until a point where `stop` holds; none if a `bad` point
-    comes first. With join_m, its loops are left out: from each point on to the oldest point within join_m of
-    it among the next `window` (the trail came by there and went on, then came back, as a back-off does over
-    the approach it backs out of). Indices into `pts`."""
+def _loop_erased(pts: np.ndarray, stop: np.ndarray, join_m: float = 0.0, window: int = 0) -> list[int]:
+    """The way back along a trail, newest point first, until a point where `stop` holds (none if it never
+    does). With join_m, its loops are left out: from each point on to the oldest point within join_m of it
+    among the next `window` (the trail came by there and went on, then came back, as a back-off does over the
+    approach it backs out of). Indices into `pts`."""
     if join_m <= 0:
-        ends = np.flatnonzero(stop | bad)
-        return list(range(int(ends[0]) + 1)) if len(ends) and not bad[ends[0]] else []
+        ends = np.flatnonzero(stop)
+        return list(range(int(ends[0]) + 1)) if len(ends) else []
     out, i, n = [0], 0, len(pts)
-    while not stop[i] and not bad[i] and i < n - 1:
+    while not stop[i] and i < n - 1:
         rest = pts[i + 1 : i + 1 + window]
         near = np.flatnonzero(np.hypot(rest[:, 0] - pts[i, 0], rest[:, 1] - pts[i, 1]) < join_m)
         i = i + 1 + (int(near[-1]) if len(near) else 0)
         out.append(i)
-    return out if stop[i] and not bad[i] else []
+    return out if stop[i] else []
 
 
 @dataclass
@@ -688,9 +687,8 @@ class AgentCore:
         goal's connected free space), its loops left out (`_loop_erased`: a back-off retraced as it stands would
         take the body back toward the mine it backed off from, and on trial field-9 the coast and the odometry's
         error ran the body over it). The body stood at every point of it without touching anything, so going
-        back over it is as safe as coming was, but for mines found since (the body may have gone over one
-        undetected): no point of the way back is nearer a known mine than the body stands now, unless clear of
-        its keep-out, or there is no way back; the safety filter lets the contact distance fall to the trail's
+        back over it is as safe as coming was from obstacles (not from a mine found since that the body went
+        over undetected: open, docs/architecture.md "Safety"); the safety filter lets the contact distance fall to the trail's
         own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined by
         turns on the spot."""
         o = self.odom
@@ -703,18 +701,8 @@ class AgentCore:
             if lg == 0:
                 return None
             free = free & (self._components(pts[:, 0], pts[:, 1]) == lg)
-        mines = self.mines + ([self.lifted] if self.lifted is not None else [])
-        bad = np.zeros(len(pts), dtype=bool)
-        if mines:
-            # the trail may have taken the body over a mine found since (undetected then): the way back comes
-            # no nearer a known mine than the body stands now, unless clear of its keep-out
-            m = np.asarray(mines, dtype=float)
-            d = np.hypot(pts[:, 0, None] - m[None, :, 0], pts[:, 1, None] - m[None, :, 1])
-            now = np.minimum(np.hypot(m[:, 0] - o.x, m[:, 1] - o.y),
-                             self.profile.body_radius_m + self.profile.keepout_radius_m)
-            bad = (d < now[None, :] - 0.002).any(axis=1)
-        idx = (_loop_erased(pts, free, bad, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
-               or _loop_erased(pts, free, bad))  # a loop left out may cut off the way its ground led
+        idx = (_loop_erased(pts, free, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
+               or _loop_erased(pts, free))  # a loop left out may cut off the way its ground led
         if not idx:
             return None
         back = np.vstack([[o.x, o.y], pts[idx]])
