@@ -684,13 +684,14 @@ class AgentCore:
     def _retrace(self, goal: tuple[float, float] | None = None) -> np.ndarray | None:
         """Boxed in (stopped inside a keep-out's margin with another behind it and the field's edge beside): back
         along the trail its own body came by, to the last free point on it (with `goal`: the last one in the
-        goal's connected free space), its loops left out (`_loop_erased`: a back-off retraced as it stands would
-        take the body back toward the mine it backed off from, and on trial field-9 the coast and the odometry's
-        error ran the body over it). The body stood at every point of it without touching anything, so going
+        goal's connected free space). The body stood at every point of it without touching anything, so going
         back over it is as safe as coming was from obstacles (not from a mine found since that the body went
-        over undetected: open, docs/architecture.md "Safety"); the safety filter lets the contact distance fall to the trail's
-        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined by
-        turns on the spot."""
+        over undetected: open, docs/architecture.md "Safety"). The trail's loops are left out (`_loop_erased`)
+        when the plain way comes nearer a known mine than the body stands and the loopless one does not: a
+        back-off retraced heads back to the mine it backed off from, and on trial field-9 the coast and the
+        odometry's error ran the body over it. The safety filter lets the contact distance fall to the trail's
+        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined
+        by turns on the spot."""
         o = self.odom
         if len(self.trail) < 2:
             return None
@@ -701,11 +702,23 @@ class AgentCore:
             if lg == 0:
                 return None
             free = free & (self._components(pts[:, 0], pts[:, 1]) == lg)
-        idx = (_loop_erased(pts, free, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
-               or _loop_erased(pts, free))  # a loop left out may cut off the way its ground led
-        if not idx:
+        way = _loop_erased(pts, free)
+        if not way:
             return None
-        back = np.vstack([[o.x, o.y], pts[idx]])
+        if self.mines:
+            # the plain way back, unless it comes nearer a known mine than the body stands now and the way with
+            # the trail's loops left out does not come as near (a back-off retraced heads back to its mine)
+            m = np.asarray(self.mines, dtype=float)
+
+            def nearest(w: list[int]) -> float:
+                return float(np.hypot(pts[w, 0, None] - m[None, :, 0], pts[w, 1, None] - m[None, :, 1]).min())
+
+            plain, now = nearest(way), float(np.hypot(m[:, 0] - o.x, m[:, 1] - o.y).min())
+            if plain < now - 0.002:
+                loopless = _loop_erased(pts, free, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
+                if loopless and nearest(loopless) > plain + 0.002:
+                    way = loopless
+        back = np.vstack([[o.x, o.y], pts[way]])
         keep = _simplify(back, 0.003)
         self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in back) - 0.002
         self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))
