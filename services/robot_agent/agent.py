@@ -63,8 +63,6 @@ def _is_disc(shape, radius_m: float) -> bool:
 
 
 TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
-RETRACE_JOIN_M = 0.012  # a way back along the trail skips the loops that come back within this of themselves
-RETRACE_LOOP_POINTS = 200  # and are no longer than this many trail points (1 m)
 GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground ahead is checked
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
 SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
@@ -91,23 +89,6 @@ def _simplify(pts: np.ndarray, tol_m: float) -> np.ndarray:
             keep[i0 + 1 + k] = True
             stack += [(i0, i0 + 1 + k), (i0 + 1 + k, i1)]
     return pts[keep]
-
-
-def _loop_erased(pts: np.ndarray, stop: np.ndarray, join_m: float = 0.0, window: int = 0) -> list[int]:
-    """The way back along a trail, newest point first, until a point where `stop` holds (none if it never
-    does). With join_m, its loops are left out: from each point on to the oldest point within join_m of it
-    among the next `window` (the trail came by there and went on, then came back, as a back-off does over the
-    approach it backs out of). Indices into `pts`."""
-    if join_m <= 0:
-        ends = np.flatnonzero(stop)
-        return list(range(int(ends[0]) + 1)) if len(ends) else []
-    out, i, n = [0], 0, len(pts)
-    while not stop[i] and i < n - 1:
-        rest = pts[i + 1 : i + 1 + window]
-        near = np.flatnonzero(np.hypot(rest[:, 0] - pts[i, 0], rest[:, 1] - pts[i, 1]) < join_m)
-        i = i + 1 + (int(near[-1]) if len(near) else 0)
-        out.append(i)
-    return out if stop[i] else []
 
 
 @dataclass
@@ -685,40 +666,25 @@ class AgentCore:
         """Boxed in (stopped inside a keep-out's margin with another behind it and the field's edge beside): back
         along the trail its own body came by, to the last free point on it (with `goal`: the last one in the
         goal's connected free space). The body stood at every point of it without touching anything, so going
-        back over it is as safe as coming was from obstacles (not from a mine found since that the body went
-        over undetected: open, docs/architecture.md "Safety"). The trail's loops are left out (`_loop_erased`)
-        when the plain way comes nearer a known mine than the body stands and the loopless one does not: a
-        back-off retraced heads back to the mine it backed off from, and on trial field-9 the coast and the
-        odometry's error ran the body over it. The safety filter lets the contact distance fall to the trail's
-        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined
-        by turns on the spot."""
+        back over it is as safe as coming was; the safety filter lets the contact distance fall to the trail's
+        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined by
+        turns on the spot."""
         o = self.odom
-        if len(self.trail) < 2:
+        pts = list(self.trail)
+        if len(pts) < 2:
             return None
-        pts = np.asarray(self.trail, dtype=float)[::-1]
-        free = self.grid.is_free(pts[:, 0], pts[:, 1])
+        pts.reverse()
+        xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        free = self.grid.is_free(xs, ys)
         if goal is not None:
             lg = self._components([goal[0]], [goal[1]])[0]
             if lg == 0:
                 return None
-            free = free & (self._components(pts[:, 0], pts[:, 1]) == lg)
-        way = _loop_erased(pts, free)
-        if not way:
+            free = free & (self._components(xs, ys) == lg)
+        hits = np.flatnonzero(free)
+        if not len(hits):
             return None
-        if self.mines:
-            # the plain way back, unless it comes nearer a known mine than the body stands now and the way with
-            # the trail's loops left out does not come as near (a back-off retraced heads back to its mine)
-            m = np.asarray(self.mines, dtype=float)
-
-            def nearest(w: list[int]) -> float:
-                return float(np.hypot(pts[w, 0, None] - m[None, :, 0], pts[w, 1, None] - m[None, :, 1]).min())
-
-            plain, now = nearest(way), float(np.hypot(m[:, 0] - o.x, m[:, 1] - o.y).min())
-            if plain < now - 0.002:
-                loopless = _loop_erased(pts, free, RETRACE_JOIN_M, RETRACE_LOOP_POINTS)
-                if loopless and nearest(loopless) > plain + 0.002:
-                    way = loopless
-        back = np.vstack([[o.x, o.y], pts[way]])
+        back = np.vstack([[o.x, o.y], np.asarray(pts[: int(hits[0]) + 1], dtype=float)])
         keep = _simplify(back, 0.003)
         self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in back) - 0.002
         self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))

@@ -876,26 +876,3 @@ def test_odometry_follows_the_robot_across_a_gap_in_its_telemetry(turning):
     assert gaps == 1
     assert dphi < dphi0 + 0.01, (dphi, dphi0)
     assert dxy < dxy0 + 0.002, (dxy, dxy0)
-
-
-def test_a_retrace_does_not_go_back_over_the_approach_to_a_mine_it_found():
-    """A trial's robot, in a pocket after backing off a mine it had found head-on, went back the way it came:
-    the trail, reversed, first retraced the back-off, the coast past the detection and the approach, toward the
-    mine, and the odometry's error and the coast ran the body over it, twice. The way back now leaves out the
-    trail's loops: the back-off came back over the approach, so the way back goes on from where the approach
-    passed the spot the robot stands at."""
-    sc = scenario(ONE_MINE % (0.5, 0.2))
-    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
-    for x in np.arange(0.1, 0.425, 0.005):  # in along y = 0.2; h (7 cm ahead) meets the mine at centre x 0.405
-        a.trail.append((float(x), 0.2))
-    for x in np.arange(0.425, 0.3975, -0.005):  # coasted to 0.425, backed off to 0.40 (still in the margin)
-        a.trail.append((float(x), 0.2 + 0.3 * (0.425 - float(x))))
-    a.odom.x, a.odom.y = a.trail[-1]
-    a.on_known_mine(0.5, 0.2)
-    path = a._retrace()
-    assert path is not None, "no way back"
-    nearest = float(np.hypot(path[:, 0] - 0.5, path[:, 1] - 0.2).min())
-    stands = math.hypot(a.odom.x - 0.5, a.odom.y - 0.2)
-    assert nearest >= stands - 0.003, f"the way back comes within {nearest:.3f} m of the mine it found ({stands:.3f})"
-    hops = np.hypot(*np.diff(path, axis=0).T)
-    assert hops.max() <= 0.3, hops  # along the trail, not across unknown ground
