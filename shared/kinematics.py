@@ -94,6 +94,10 @@ class RobotProfile:
     # thesis robot's 12 cm body then runs over the 3.5 cm beside its 5 cm footprint on every lane)
     swing_rad: float = 0.0
     swing_step_m: float = 0.035  # the advance between two swings the lane spacing is made for (lane_swath_m)
+    # a robot boxed in or in a pocket gets out no nearer a known mine than the body radius and the keep-out (or
+    # than it stands), planned round them, or stays put; off: back along its trail, which a mine found since may
+    # lie under (services/robot_agent/agent.py `_retrace`)
+    way_out_clear_of_mines: bool = False
 
     @property
     def max_wheel_linear_mps(self) -> float:

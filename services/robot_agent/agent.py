@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
+from skimage.graph import MCP_Geometric
 
 from services.robot_agent.control.path_following import PathTrack, path_step
 from services.robot_agent.ground import GroundRecord
@@ -69,6 +70,17 @@ SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cel
 SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
 MAX_ENCODER_GAP_TICKS = 600  # a longer gap (a firmware reset may restart its counts) is not bridged
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
+WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
+UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
+
+
+def _densify(pts: np.ndarray, step_m: float) -> np.ndarray:
+    """The polyline's vertices and points between them at most step_m apart."""
+    out = [pts[:1]]
+    for p, q in zip(pts[:-1], pts[1:], strict=True):
+        n = max(1, int(math.ceil(float(np.hypot(*(q - p))) / step_m)))
+        out.append(p + (q - p) * (np.arange(1, n + 1)[:, None] / n))
+    return np.vstack(out)
 
 
 def _simplify(pts: np.ndarray, tol_m: float) -> np.ndarray:
@@ -216,7 +228,7 @@ class AgentCore:
         self.mines: list[tuple[float, float]] = []
         # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
         self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
-        self.retrace_floor: float | None = None  # while retracing: the contact distance the trail itself had
+        self.retrace_floor: float | None = None  # on a way out (_retrace): the least contact distance it has
         self.retrace_end = (math.inf, math.inf)  # and where the retrace ends
         # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
         # sensors do not map a neighbour as an obstacle in the first ticks
@@ -618,15 +630,15 @@ class AgentCore:
 
     def _way_out(self, events: list[str], goal: tuple[float, float]) -> np.ndarray | None:
         """The centre stands in a blocked cell with no free cell near it: the body centre's way out to free
-        space the goal is reachable from, as points from where it stands (straight, else back along its own
-        trail), or None."""
+        space the goal is reachable from, as points from where it stands (straight, else `_retrace`), or None."""
         o = self.odom
         cell = self._escape()
         if cell is not None and self._connected(cell, goal):
             return np.array([[o.x, o.y], cell])
-        back = self._retrace(goal)
-        if back is not None:
-            events.append(f"boxed in: going back the way it came ({len(back) - 1} hops)")
+        found = self._retrace(goal)
+        if found is not None:
+            back, how = found
+            events.append(f"boxed in: {how} ({len(back) - 1} hops)")
             return back
         events.append("the robot is in a blocked cell with no way out to free ground its goal is reachable from")
         return None
@@ -648,27 +660,124 @@ class AgentCore:
 
     def _out_of_pocket(self, goal: tuple[float, float], res, events: list[str]):
         """No path from a free start (`no_path`: the start's free space is a pocket, walled by keep-outs and the
-        field's edge, that the robot drove into through ground now inflated shut): back along its trail to the
-        last point from which the goal is reachable, and the plan from there. (escape points, plan) or None."""
+        field's edge, that the robot drove into through ground now inflated shut): `_retrace` to the nearest
+        point from which the goal is reachable, and the plan from there. (escape points, plan) or None."""
         if res.outcome != "no_path":
             return None
-        back = self._retrace(goal)
-        if back is None:
+        found = self._retrace(goal)
+        if found is None:
             return None
+        back, how = found
         res2 = get_planner("astar").plan(self.grid, (float(back[-1, 0]), float(back[-1, 1])), goal)
         if not res2.found:
             self.retrace_floor = None
             return None
-        events.append(f"in a pocket: going back the way it came ({len(back) - 1} hops)")
+        events.append(f"in a pocket: {how} ({len(back) - 1} hops)")
         return back, res2
 
-    def _retrace(self, goal: tuple[float, float] | None = None) -> np.ndarray | None:
-        """Boxed in (stopped inside a keep-out's margin with another behind it and the field's edge beside): back
-        along the trail its own body came by, to the last free point on it (with `goal`: the last one in the
-        goal's connected free space). The body stood at every point of it without touching anything, so going
-        back over it is as safe as coming was; the safety filter lets the contact distance fall to the trail's
-        own least (`retrace_floor`), no lower. Simplified to straight hops (3 mm off the trail at most), joined by
-        turns on the spot."""
+    def _retrace(self, goal: tuple[float, float] | None = None) -> tuple[np.ndarray, str] | None:
+        """Boxed in or in a pocket: the way out to free ground (with `goal`: ground the goal is reachable from),
+        as body-centre points from where it stands, and what kind of way it is.
+
+        By default back along its trail (`_trail_back`): its body stood at every point of it without touching
+        anything. That is safe from obstacles, not from mines found since: a lane's body can cross a mine its
+        detector misses, and trial field-9 ran over a detected mine so. With the profile's
+        `way_out_clear_of_mines`, no way out may come nearer a known mine than the body radius and the keep-out
+        (9.5 cm), or than it stands where that is less: a way planned at the safety filter's margins over ground
+        it has swept (`_planned_way_out`), else the trail if it keeps so clear, else none (it stays put, and
+        says so). The safety filter lets the contact distance fall to the way's own least (`retrace_floor`)."""
+        p = self.profile
+        way = None
+        if p.way_out_clear_of_mines:
+            clear = p.body_radius_m + p.keepout_radius_m
+            how = "a way out planned at the safety margins, clear of the known mines"
+            way = self._planned_way_out(goal, clear)
+            if way is not None:
+                way = _densify(way, 0.005)  # the least contact between its vertices too
+            else:
+                how = "going back the way it came, clear of the known mines"
+                way = self._trail_back(goal, clear)
+        else:
+            how = "going back the way it came"
+            way = self._trail_back(goal, 0.0)
+        if way is None:
+            return None
+        self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in way) - 0.002
+        keep = _simplify(way, 0.003)  # straight hops 3 mm off it at most, joined by turns on the spot
+        self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))
+        return keep, how
+
+    def _mine_clear(self, way: np.ndarray, clear_m: float) -> bool:
+        """Does this way of the body centre keep clear of every known mine: no nearer to each than clear_m, or
+        than the body stands now where that is less (3 mm of tolerance)? Ground the body has been on is safe
+        from obstacles, not from the mines found since (trial field-9: a lane's body went over a mine its
+        detector missed; retracing that lane after the next one found it ran over it)."""
+        if not self.mines or clear_m <= 0.0:
+            return True
+        pts = _densify(way, 0.005)
+        o = self.odom
+        for mx, my in self.mines:
+            d = np.hypot(pts[:, 0] - mx, pts[:, 1] - my)
+            if d.min() < min(math.hypot(o.x - mx, o.y - my), clear_m) - 0.003:
+                return False
+        return True
+
+    def _planned_way_out(self, goal: tuple[float, float] | None, clear_m: float) -> np.ndarray | None:
+        """A way out planned on a grid inflated only by what the safety filter keeps (the body radius, its
+        margin and WAY_OUT_SLACK_M; a known mine's keep-out exactly), so a pocket whose planning inflation shut
+        it opens; over ground its detector or its body has been on where it can (elsewhere costs UNSWEPT_COST
+        a metre), to the cheapest free cell of the planning grid (in the goal's free space, with a goal).
+        From inside the margin, first straight out to that grid's nearest free cell (`_escape`'s rule)."""
+        g, o, p = self.grid, self.odom, self.profile
+        need = p.body_radius_m + p.safety_margin_m + WAY_OUT_SLACK_M
+        kept = [sh for sh in g.shapes if not _is_disc(sh, p.keepout_radius_m)]
+        blocked = OccupancyGrid.from_shapes(g.bounds, g.cell_m, kept, need, border_m=g.border_m).blocked.copy()
+        if self.mines:
+            cx, cy = g.cell_to_world(np.arange(g.rows)[:, None], np.arange(g.cols)[None, :])
+            reach = (p.keepout_radius_m + need) ** 2
+            for mx, my in self.mines:
+                blocked |= (cx - mx) ** 2 + (cy - my) ** 2 <= reach
+        targets = ~g.blocked & ~blocked
+        if goal is not None:
+            lg = self._components([goal[0]], [goal[1]])[0]
+            if lg == 0:
+                return None
+            targets &= ndimage.label(~g.blocked)[0] == lg
+        if not targets.any():
+            return None
+        lead = [(o.x, o.y)]
+        r0, c0 = (int(v) for v in g.world_to_cell(o.x, o.y))
+        if not (0 <= r0 < g.rows and 0 <= c0 < g.cols):
+            return None
+        if blocked[r0, c0]:
+            cell = self._escape(free=~blocked)
+            if cell is None:
+                return None
+            lead.append(cell)
+            r0, c0 = (int(v) for v in g.world_to_cell(*cell))
+        visited = self.swept.copy()
+        if self.trail:
+            tr = np.asarray(self.trail, dtype=float)
+            rr, cc = g.world_to_cell(tr[:, 0], tr[:, 1])
+            ok = g.in_bounds_cell(rr, cc)
+            visited[rr[ok], cc[ok]] = True
+        costs = np.where(blocked, np.inf, np.where(visited, 1.0, UNSWEPT_COST))
+        mcp = MCP_Geometric(costs, fully_connected=True)
+        cum, _ = mcp.find_costs([(r0, c0)])
+        cum = np.where(targets, cum, np.inf)
+        t = np.unravel_index(int(np.argmin(cum)), cum.shape)
+        if not np.isfinite(cum[t]):
+            return None
+        cells = np.asarray(mcp.traceback(t), dtype=float)
+        xs, ys = g.cell_to_world(cells[:, 0], cells[:, 1])
+        way = np.vstack([np.asarray(lead, dtype=float), np.column_stack([xs, ys])[1:]])
+        way = _simplify(way, 0.003)
+        return way if self._mine_clear(way, clear_m) else None
+
+    def _trail_back(self, goal: tuple[float, float] | None, clear_m: float) -> np.ndarray | None:
+        """Back along the trail its own body came by, to the last free point on it (with `goal`: the last one
+        in the goal's connected free space), if that keeps clear_m from every known mine (`_mine_clear`). The body
+        stood at every point of it without touching anything, so it is as safe from obstacles as coming was."""
         o = self.odom
         pts = list(self.trail)
         if len(pts) < 2:
@@ -685,22 +794,20 @@ class AgentCore:
         if not len(hits):
             return None
         back = np.vstack([[o.x, o.y], np.asarray(pts[: int(hits[0]) + 1], dtype=float)])
-        keep = _simplify(back, 0.003)
-        self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in back) - 0.002
-        self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))
-        return keep
+        return back if self._mine_clear(back, clear_m) else None
 
-    def _escape(self, search_m: float = 0.3) -> tuple[float, float] | None:
+    def _escape(self, search_m: float = 0.3, free: np.ndarray | None = None) -> tuple[float, float] | None:
         """The body centre stands in a blocked cell with no free cell near it (stopped inside a keep-out's
         margin with another keep-out behind, say): the nearest free cell, within search_m, that a straight drive
         reaches without the body coming nearer to contact while it is within the safety margin (the motion the
-        safety filter lets through, after a turn on the spot to face it)."""
+        safety filter lets through, after a turn on the spot to face it). `free`: the free cells of another grid
+        (a way out's, `_planned_way_out`) instead of the planning grid's."""
         g, o = self.grid, self.odom
         r0, c0 = (int(v) for v in g.world_to_cell(o.x, o.y))
         k = int(math.ceil(search_m / g.cell_m))
         rr, cc = np.meshgrid(np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows)),
                              np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols)), indexing="ij")
-        free = ~g.blocked[rr, cc]
+        free = (~g.blocked if free is None else free)[rr, cc]
         if not free.any():
             return None
         fx, fy = g.cell_to_world(rr[free], cc[free])
@@ -776,7 +883,7 @@ class AgentCore:
 
     def _start_leg(self, leg: Leg, events: list[str]) -> bool:
         """Make the leg's track; False when it cannot be done (no path)."""
-        self.retrace_floor = None  # a way back along the trail is for the plan that made it only
+        self.retrace_floor = None  # a way out is for the plan that made it only
         leg.hops = None
         leg.full_path = None
         if leg.kind == "transit" and leg.approach is not None:

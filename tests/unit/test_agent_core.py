@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_agent.agent import AgentCore
+from services.robot_agent.agent import AgentCore, _densify
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
@@ -756,11 +756,13 @@ def test_a_robot_boxed_in_by_keep_outs_and_the_edge_goes_back_the_way_it_came():
     assert phase["min_out"] >= min(phase["min_in"], 0.075) - 0.004, phase
 
 
-def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_reachable_from():
+@pytest.mark.parametrize("clear_of_mines", [False, True])
+def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_reachable_from(clear_of_mines):
     """Seen in the fault runs: a robot in the field's corner, its way out inflated shut by a keep-out that came
     while it stood there, was in a free pocket of one cell ("searched all 1 reachable cells") and reported every
-    lane it was given unreachable. It goes back along its trail to where its goal can be planned to."""
-    sc = scenario(POCKET)
+    lane it was given unreachable. It goes back along its trail to where its goal can be planned to; with
+    `way_out_clear_of_mines`, by a way planned round the keep-outs at the safety filter's margins."""
+    sc = careful(scenario(POCKET)) if clear_of_mines else scenario(POCKET)
     phase = {"n": 0}
 
     def on_tick(tick: int, run: Run) -> None:
@@ -780,7 +782,8 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
     lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.2, 0.59, 0.2),))
     run = drive(sc, [lane], seed=0, max_ticks=1500, until_idle=False, on_tick=on_tick)
     assert phase["n"] == 1
-    assert any("in a pocket: going back the way it came" in e for e in run.events["r1"]), run.events["r1"]
+    how = "a way out planned at the safety margins" if clear_of_mines else "going back the way it came"
+    assert any(f"in a pocket: {how}" in e for e in run.events["r1"]), run.events["r1"]
     x, y = run.true_h("r1")
     assert math.hypot(x - 0.2, y - 0.15) < 0.03, (f"stuck in the pocket, h at ({x:.3f}, {y:.3f}): "
                                                  f"{run.events['r1'][-6:]}")
@@ -876,3 +879,102 @@ def test_odometry_follows_the_robot_across_a_gap_in_its_telemetry(turning):
     assert gaps == 1
     assert dphi < dphi0 + 0.01, (dphi, dphi0)
     assert dxy < dxy0 + 0.002, (dxy, dxy0)
+
+
+def careful(sc: Scenario) -> Scenario:
+    """The scenario with its robots' profile set to get out of pockets clear of the known mines only."""
+    for r in sc.robots:
+        sc.profiles[r.profile] = replace(sc.profile(r), way_out_clear_of_mines=True)
+    return sc
+
+
+def test_careful_a_robot_boxed_in_over_ground_where_a_mine_was_found_since_stays_put():
+    """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
+    field's corner beside had no free cell it could drive to without nearing a mine. It went back along its own
+    trail, over ground its body stood on. But here the mine that boxes it in (found by another robot, say) lies
+    3.6 cm beside the way it came: its body went over the mine undetected, and going back would run over a
+    known mine (trial field-9 did so), and no way round keeps the safety filter's distance from it either. With
+    `way_out_clear_of_mines` it stays where it is, says it has no way out, and never nears the mine."""
+    sc = careful(scenario(POCKET))
+    discs = ((0.463, 0.280),)
+    phase = {"n": 0, "at_stop": math.inf, "min_out": math.inf}
+
+    def gap(run: Run) -> float:
+        x, y, _ = run.true_pose("r1")
+        return min(math.hypot(x - mx, y - my) for mx, my in discs)
+
+    def on_tick(tick: int, run: Run) -> None:
+        a = run.agents["r1"]
+        if phase["n"] == 0:
+            if a.state != "moving" and tick > 5:
+                for mx, my in discs:
+                    a.on_known_mine(mx, my)
+                x, y, _ = run.true_pose("r1")
+                assert not a.grid.is_free(x, y) and a._escape() is None, "not boxed in: the test shows nothing"
+                phase["at_stop"] = gap(run)
+                a.on_task(Task(task_id="out", robot="r1", kind="home", goal=(0.2, 0.15)))
+                phase["n"] = 1
+        else:
+            phase["min_out"] = min(phase["min_out"], gap(run))
+
+    lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.316, 0.59, 0.316),))
+    run = drive(sc, [lane], seed=0, max_ticks=600, until_idle=False, on_tick=on_tick)
+    assert phase["n"] == 1, "the robot never got into the corner"
+    assert not any("boxed in: " in e for e in run.events["r1"]), run.events["r1"]
+    assert any("no way out" in e for e in run.events["r1"]), run.events["r1"]
+    assert phase["min_out"] >= phase["at_stop"] - 0.004, phase
+    assert not run.collisions()
+
+
+def test_careful_a_way_out_does_not_go_back_over_the_approach_to_a_mine_it_found():
+    """A trial's robot, in a pocket after backing off a mine it had found head-on, went back the way it came:
+    the trail, reversed, first retraced the back-off, the coast past the detection and the approach, toward the
+    mine, and the odometry's error and the coast ran the body over it, twice. With `way_out_clear_of_mines` no
+    point of the way out comes nearer the mine than the body stands."""
+    sc = scenario(ONE_MINE % (0.5, 0.2))
+    sc = careful(sc)
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    for x in np.arange(0.1, 0.425, 0.005):  # in along y = 0.2; h (7 cm ahead) meets the mine at centre x 0.405
+        a.trail.append((float(x), 0.2))
+    for x in np.arange(0.425, 0.3975, -0.005):  # coasted to 0.425, backed off to 0.40 (still in the margin)
+        a.trail.append((float(x), 0.2 + 0.3 * (0.425 - float(x))))
+    a.odom.x, a.odom.y = a.trail[-1]
+    a.on_known_mine(0.5, 0.2)
+    found = a._retrace()
+    assert found is not None, "no way out"
+    path = _densify(found[0], 0.005)
+    nearest = float(np.hypot(path[:, 0] - 0.5, path[:, 1] - 0.2).min())
+    stands = math.hypot(a.odom.x - 0.5, a.odom.y - 0.2)
+    assert nearest >= stands - 0.003, f"the way out comes within {nearest:.3f} m of the mine it found ({stands:.3f})"
+
+
+@pytest.mark.parametrize("beside", [0.03, 0.06])
+def test_careful_a_way_out_does_not_go_back_over_a_mine_found_after_the_body_passed_it(beside):
+    """On trial field-9 a robot's lane took its body over a mine its detector missed (3 cm beside the track);
+    it found the mine from the next lane, and later, in a pocket, went back along its trail over the mine.
+    Retraced ground is safe from obstacles, not from mines found since: with `way_out_clear_of_mines` no point
+    of the way out is nearer a known mine than the body radius and the keep-out (9.5 cm), or than it stands. Standing 4 cm inside another's margin changes nothing for this one: each mine keeps its distance."""
+    sc = scenario(ONE_MINE % (0.5, 0.1 + beside))
+    sc = careful(sc)
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    trail = [(x, 0.1) for x in np.arange(0.1, 0.8, 0.005)]  # the first lane: its body over the mine
+    trail += [(0.8, y) for y in np.arange(0.1, 0.3, 0.005)]  # up to the next lane
+    trail += [(x, 0.3) for x in np.arange(0.8, 0.5499, -0.005)]  # west on it, stopped 10 cm short of a mine
+    a.trail.extend((float(x), float(y)) for x, y in trail)
+    a.odom.x, a.odom.y = a.trail[-1]
+    mines = [(0.5, 0.1 + beside), (0.45, 0.3), (0.55, 0.26)]  # found from the next lane; the one it stopped
+    for m in mines:  # at; one 4 cm from where it stands: the keep-outs wall the field's west end off
+        a.on_known_mine(*m)
+    got = 0
+    for goal in (None, (0.15, 0.2)):
+        found = a._retrace(goal)
+        if found is None:
+            continue
+        got += 1
+        pts = _densify(found[0], 0.005)
+        for mx, my in mines:
+            stands = math.hypot(a.odom.x - mx, a.odom.y - my)
+            nearest = float(np.hypot(pts[:, 0] - mx, pts[:, 1] - my).min())
+            assert nearest >= min(stands, 0.095) - 0.003, (goal, (mx, my), nearest, stands)
+        assert a._contact_distance(*found[0][-1]) > 0.06  # out on free ground
+    assert got, "no way out at all: the test shows nothing"
