@@ -97,7 +97,7 @@ class RobotProfile:
     # a robot boxed in or in a pocket gets out no nearer a known mine than the body radius and the keep-out (or
     # than it stands), planned round them, or stays put; off: back along its trail, which a mine found since may
     # lie under (services/robot_agent/agent.py `_retrace`)
-    way_out_clear_of_mines: bool = False
+    way_out_clear_of_mines: bool = True
 
     @property
     def max_wheel_linear_mps(self) -> float:

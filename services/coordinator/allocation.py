@@ -84,6 +84,7 @@ class Allocator:
     regions: list[list[int]] = field(default_factory=list)  # package ids, in the order they are swept
     region_of_robot: dict[str, int] = field(default_factory=dict)
     replaced_by: dict[int, list[int]] = field(default_factory=dict)  # a split package -> what it became
+    refused: dict[int, set[str]] = field(default_factory=dict)  # package -> robots that could not sweep it
 
     def set_regions(self, regions: Sequence[Sequence[int]], robots: dict[str, tuple[float, float]]) -> None:
         """Regions of package ids; robots (id -> where they start) matched to them by travel cost to each
@@ -98,6 +99,15 @@ class Allocator:
         got = assign_batch(self.cost_fn(xy, firsts))
         self.region_of_robot = {ids[ri]: gi for ri, gi in got.items()}
 
+    def refuse(self, package_id: int, robot: str) -> None:
+        """The robot could not sweep this package (none of its lanes reachable from where it is): back to the
+        pool, and never given to that robot again."""
+        self.refused.setdefault(package_id, set()).add(robot)
+        if self.owner.get(package_id) == robot:
+            del self.owner[package_id]
+        if self.state.get(package_id) == "assigned":
+            self.state[package_id] = "open"
+
     def add(self, packages: Sequence[WorkPackage]) -> None:
         for p in packages:
             if p.package_id in self.packages:
@@ -108,8 +118,10 @@ class Allocator:
     def next_id(self) -> int:
         return max(self.packages, default=-1) + 1
 
-    def open_ids(self) -> list[int]:
-        return sorted(k for k, s in self.state.items() if s == "open")
+    def open_ids(self, robot: str | None = None) -> list[int]:
+        """Open packages (with `robot`: those it has not refused)."""
+        return sorted(k for k, s in self.state.items()
+                      if s == "open" and (robot is None or robot not in self.refused.get(k, ())))
 
     def held_by(self, robot: str) -> int | None:
         for k, r in self.owner.items():
@@ -154,7 +166,7 @@ class Allocator:
         held = self.held_by(robot)
         if held is not None:
             return held
-        ids = self.open_ids()
+        ids = self.open_ids(robot)
         if not ids:
             return None
         pid = self._region_next(robot, xy, exclude, keep_m, alive)
@@ -189,7 +201,7 @@ class Allocator:
             return keep_m <= 0 or all(box_gap(box, b) >= keep_m for b in exclude)
 
         def open_in(region: list[int]) -> list[int]:
-            return [k for k in region if self.state.get(k) == "open"]
+            return [k for k in region if self.state.get(k) == "open" and robot not in self.refused.get(k, ())]
 
         own = self.region_of_robot.get(robot)
         if own is not None:

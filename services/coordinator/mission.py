@@ -121,7 +121,6 @@ class Mission:
         self.task_counter = 0
         self.looks: dict[int, int] = {}  # candidate id -> confirm tasks sent
         self.package_of_task: dict[str, int] = {}
-        self.failures: dict[int, int] = {}  # package id -> times a robot could not sweep it
         params = LaneParams.from_profile(self.profile, sc.mission.lane_overlap)
         self.lanes = LanePlanner(self.bounds, self.cell, sc.known_obstacles, params)
         self.alloc = Allocator(cost_fn=travel_cost)
@@ -314,14 +313,21 @@ class Mission:
                             f"robot {rs.robot} {st.task_state} task {task.task_id}", rs.robot)
             elif task.kind == "sweep":
                 pid = self.package_of_task.pop(task.task_id, None)
-                if pid is not None and st.task_state == "failed" and self.failures.get(pid, 0) < 1:
-                    # the robot could reach none of its lanes (walled in by keep-outs, say): give it to another
-                    self.failures[pid] = self.failures.get(pid, 0) + 1
-                    self.alloc.state[pid] = "open"
-                    self.alloc.owner.pop(pid, None)
-                    self.store.set_package(pid, "open", None)
+                if pid is not None and st.task_state == "failed":
+                    # the robot could reach none of its lanes (walled in by keep-outs, say): another robot
+                    # sweeps it, never this one again (given back to the same robot at once, a robot boxed in
+                    # for good failed it twice and it was counted swept); when every robot alive has failed
+                    # it, it is dropped (the gap rounds see what coverage it leaves)
+                    self.alloc.refuse(pid, rs.robot)
                     self._event("package_failed", f"robot {rs.robot} could not sweep package {pid}", rs.robot)
-                    rs.parked = True  # not the same robot again at once
+                    alive = {r.robot for r in self.robots.values() if r.alive}
+                    if alive <= self.alloc.refused.get(pid, set()):
+                        self.alloc.state[pid] = "dropped"
+                        self.store.set_package(pid, "dropped", None)
+                        self._event("package_unreachable", f"package {pid}: no robot could sweep it", rs.robot)
+                    else:
+                        self.store.set_package(pid, "open", None)
+                        self._assign_idle()  # to a robot without work now, if one has not failed it
                 elif pid is not None:
                     self.alloc.state[pid] = "done"
                     self.store.set_package(pid, "done", rs.robot)

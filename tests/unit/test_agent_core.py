@@ -715,12 +715,13 @@ kind = "sweep"
 """
 
 
-def test_a_robot_boxed_in_by_keep_outs_and_the_edge_goes_back_the_way_it_came():
+def test_without_way_out_clear_of_mines_a_robot_boxed_in_goes_back_the_way_it_came():
     """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
     field's corner beside had no free cell it could drive to without nearing a mine, and reported every task
-    it was given done at once, for good. It now goes back along its own trail, over ground its body stood on,
-    no nearer to the keep-outs than it was on the way in, and out to its goal."""
-    sc = scenario(POCKET)
+    it was given done at once, for good. With `way_out_clear_of_mines` off it goes back along its own trail,
+    over ground its body stood on, no nearer to the keep-outs than it was on the way in, and out to its goal
+    (the mine lies 3.6 cm beside that way: on, it stays put, the test below)."""
+    sc = way_out(scenario(POCKET), False)
     discs = ((0.463, 0.280),)
     phase = {"n": 0, "min_in": math.inf, "min_out": math.inf}
 
@@ -762,7 +763,7 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
     while it stood there, was in a free pocket of one cell ("searched all 1 reachable cells") and reported every
     lane it was given unreachable. It goes back along its trail to where its goal can be planned to; with
     `way_out_clear_of_mines`, by a way planned round the keep-outs at the safety filter's margins."""
-    sc = careful(scenario(POCKET)) if clear_of_mines else scenario(POCKET)
+    sc = way_out(scenario(POCKET), clear_of_mines)
     phase = {"n": 0}
 
     def on_tick(tick: int, run: Run) -> None:
@@ -881,21 +882,22 @@ def test_odometry_follows_the_robot_across_a_gap_in_its_telemetry(turning):
     assert dxy < dxy0 + 0.002, (dxy, dxy0)
 
 
-def careful(sc: Scenario) -> Scenario:
-    """The scenario with its robots' profile set to get out of pockets clear of the known mines only."""
+def way_out(sc: Scenario, clear_of_mines: bool) -> Scenario:
+    """The scenario with its robots' profile's `way_out_clear_of_mines` set (on by default)."""
     for r in sc.robots:
-        sc.profiles[r.profile] = replace(sc.profile(r), way_out_clear_of_mines=True)
+        sc.profiles[r.profile] = replace(sc.profile(r), way_out_clear_of_mines=clear_of_mines)
     return sc
 
 
-def test_careful_a_robot_boxed_in_over_ground_where_a_mine_was_found_since_stays_put():
+def test_a_robot_boxed_in_over_ground_where_a_mine_was_found_since_stays_put():
     """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
     field's corner beside had no free cell it could drive to without nearing a mine. It went back along its own
     trail, over ground its body stood on. But here the mine that boxes it in (found by another robot, say) lies
     3.6 cm beside the way it came: its body went over the mine undetected, and going back would run over a
     known mine (trial field-9 did so), and no way round keeps the safety filter's distance from it either. With
-    `way_out_clear_of_mines` it stays where it is, says it has no way out, and never nears the mine."""
-    sc = careful(scenario(POCKET))
+    `way_out_clear_of_mines` (the default) it stays where it is, says it has no way out, and never nears the
+    mine; the coordinator gives its work to the others."""
+    sc = way_out(scenario(POCKET), True)
     discs = ((0.463, 0.280),)
     phase = {"n": 0, "at_stop": math.inf, "min_out": math.inf}
 
@@ -926,13 +928,13 @@ def test_careful_a_robot_boxed_in_over_ground_where_a_mine_was_found_since_stays
     assert not run.collisions()
 
 
-def test_careful_a_way_out_does_not_go_back_over_the_approach_to_a_mine_it_found():
+def test_a_way_out_does_not_go_back_over_the_approach_to_a_mine_it_found():
     """A trial's robot, in a pocket after backing off a mine it had found head-on, went back the way it came:
     the trail, reversed, first retraced the back-off, the coast past the detection and the approach, toward the
     mine, and the odometry's error and the coast ran the body over it, twice. With `way_out_clear_of_mines` no
     point of the way out comes nearer the mine than the body stands."""
     sc = scenario(ONE_MINE % (0.5, 0.2))
-    sc = careful(sc)
+    sc = way_out(sc, True)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     for x in np.arange(0.1, 0.425, 0.005):  # in along y = 0.2; h (7 cm ahead) meets the mine at centre x 0.405
         a.trail.append((float(x), 0.2))
@@ -949,13 +951,13 @@ def test_careful_a_way_out_does_not_go_back_over_the_approach_to_a_mine_it_found
 
 
 @pytest.mark.parametrize("beside", [0.03, 0.06])
-def test_careful_a_way_out_does_not_go_back_over_a_mine_found_after_the_body_passed_it(beside):
+def test_a_way_out_does_not_go_back_over_a_mine_found_after_the_body_passed_it(beside):
     """On trial field-9 a robot's lane took its body over a mine its detector missed (3 cm beside the track);
     it found the mine from the next lane, and later, in a pocket, went back along its trail over the mine.
     Retraced ground is safe from obstacles, not from mines found since: with `way_out_clear_of_mines` no point
     of the way out is nearer a known mine than the body radius and the keep-out (9.5 cm), or than it stands. Standing 4 cm inside another's margin changes nothing for this one: each mine keeps its distance."""
     sc = scenario(ONE_MINE % (0.5, 0.1 + beside))
-    sc = careful(sc)
+    sc = way_out(sc, True)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     trail = [(x, 0.1) for x in np.arange(0.1, 0.8, 0.005)]  # the first lane: its body over the mine
     trail += [(0.8, y) for y in np.arange(0.1, 0.3, 0.005)]  # up to the next lane

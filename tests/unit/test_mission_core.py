@@ -171,20 +171,25 @@ def test_a_gap_round_that_sweeps_nothing_does_not_count_and_the_next_waits(tmp_p
 
     def fail_all() -> None:
         nonlocal t
-        for rs in m.robots.values():
-            while rs.task is not None and rs.task.kind == "sweep":
-                t += 0.1
-                m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
-                                   task_state="failed"))
-            if rs.task is not None and rs.task.kind == "home":
-                m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
-                                   task_state="done"))
+        for _ in range(100):  # a package one robot failed goes to the other: until both have failed them all
+            for rs in m.robots.values():
+                while rs.task is not None and rs.task.kind == "sweep":
+                    t += 0.1
+                    m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
+                                       task_state="failed"))
+            for rs in m.robots.values():
+                if rs.task is not None and rs.task.kind == "home":
+                    m.on_status(Status(robot=rs.robot, stamp_s=m.stamp_s, state="done", task_id=rs.task.task_id,
+                                       task_state="done"))
+            m._assign_idle()  # what the next tick does: idle robots take the packages the other failed
+            if not any(rs.task is not None and rs.task.kind == "sweep" for rs in m.robots.values()):
+                break
 
     def at(stamp: float) -> None:  # wall time as mission time, as in-process
         m.on_pose(Pose(robot="r2", tick=int(stamp * 10), stamp_s=stamp, x=0.1, y=0.7, phi=0.0))
         m.tick(stamp)
 
-    for _ in range(20):  # the planned packages: every one failed, twice, so counted done
+    for _ in range(20):  # the planned packages: every one failed by both robots, so dropped
         fail_all()
         at(m.stamp_s + 0.1)
         if m.gap_rounds:
@@ -275,3 +280,36 @@ def test_the_mission_does_not_end_while_a_robot_still_holds_detections_in_its_ou
     assert not m2.done
     m2.tick(10.0 + m2.OUTBOX_WAIT_S + 0.1)
     assert m2.done and any(e.kind == "outbox_given_up" for e in m2.drain().events)
+
+
+def test_a_package_one_robot_could_not_sweep_goes_to_another_and_is_never_counted_swept(tmp_path):
+    """A seeded fault run: r1, boxed into its start corner by a false alarm, failed each package it was given;
+    the package went back to it at once, it failed it again, and the package was counted swept ("robot r1
+    swept package 38"): the mission ended at 0.78 coverage with r2 idle. A failed package now goes to a robot
+    that has not failed it, never to the same one again, and is dropped only when every robot alive has."""
+    m = _started(tmp_path)
+    r1, r2 = m.robots["r1"], m.robots["r2"]
+    pid = m.alloc.held_by("r1")
+    m.on_status(Status(robot="r1", stamp_s=1.0, state="done", task_id=r1.task.task_id, task_state="failed"))
+    assert m.alloc.state[pid] == "open", "a package nobody swept is not done"
+    assert m.alloc.held_by("r1") != pid, "given back to the robot that could not sweep it"
+    events = m.drain().events
+    assert not any(e.kind == "package_done" for e in events)
+    # r1, boxed in for good, fails every package it is given; r2 sweeps its own and, in turn, r1's
+    stamp = 2.0
+    for _ in range(4 * len(m.alloc.packages)):
+        if m.alloc.held_by("r2") == pid:
+            break
+        stamp += 1.0
+        if r1.task is not None and r1.task.kind == "sweep":
+            m.on_status(Status(robot="r1", stamp_s=stamp, state="done", task_id=r1.task.task_id,
+                               task_state="failed"))
+        elif r2.task is not None:
+            m.on_status(Status(robot="r2", stamp_s=stamp, state="done", task_id=r2.task.task_id, task_state="done"))
+        else:
+            m.tick(stamp)
+    assert m.alloc.held_by("r2") == pid, "the package r1 could not sweep never went to r2"
+    # r2 cannot either: nobody alive can, and it is dropped, not counted swept
+    m.on_status(Status(robot="r2", stamp_s=3.0, state="done", task_id=r2.task.task_id, task_state="failed"))
+    assert m.alloc.state[pid] == "dropped"
+    assert any(e.kind == "package_unreachable" for e in m.drain().events)
