@@ -715,15 +715,19 @@ kind = "sweep"
 """
 
 
-def test_without_way_out_clear_of_mines_a_robot_boxed_in_goes_back_the_way_it_came():
+@pytest.mark.parametrize("clear_of_mines", [True, False])
+def test_a_robot_boxed_in_over_ground_where_a_mine_was_found_since(clear_of_mines):
     """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
     field's corner beside had no free cell it could drive to without nearing a mine, and reported every task
-    it was given done at once, for good. With `way_out_clear_of_mines` off it goes back along its own trail,
-    over ground its body stood on, no nearer to the keep-outs than it was on the way in, and out to its goal
-    (the mine lies 3.6 cm beside that way: on, it stays put, the test below)."""
-    sc = way_out(scenario(POCKET), False)
+    it was given done at once, for good. It went back along its own trail, over ground its body stood on. But
+    here the mine that boxes it in (found by another robot, say) lies 3.6 cm beside the way it came: its body
+    went over the mine undetected, and going back runs over a known mine (trial field-9 did so); no way round
+    keeps the safety filter's distance from it either. With `way_out_clear_of_mines` (the default) it stays
+    where it is, says it has no way out, and never nears the mine (the coordinator gives its work to the
+    others); off, it goes back along its trail, no nearer the mine than on the way in, and out to its goal."""
+    sc = way_out(scenario(POCKET), clear_of_mines)
     discs = ((0.463, 0.280),)
-    phase = {"n": 0, "min_in": math.inf, "min_out": math.inf}
+    phase = {"n": 0, "min_in": math.inf, "at_stop": math.inf, "min_out": math.inf}
 
     def gap(run: Run) -> float:
         x, y, _ = run.true_pose("r1")
@@ -734,26 +738,30 @@ def test_without_way_out_clear_of_mines_a_robot_boxed_in_goes_back_the_way_it_ca
         if phase["n"] == 0:
             phase["min_in"] = min(phase["min_in"], gap(run))
             if a.state != "moving" and tick > 5:
-                for mx, my in discs:  # found by another robot, say, as this one stood in the corner
+                for mx, my in discs:
                     a.on_known_mine(mx, my)
                 x, y, _ = run.true_pose("r1")
                 assert not a.grid.is_free(x, y) and a._escape() is None, "not boxed in: the test shows nothing"
+                phase["at_stop"] = gap(run)
                 a.on_task(Task(task_id="out", robot="r1", kind="home", goal=(0.2, 0.15)))
                 phase["n"] = 1
         else:
             phase["min_out"] = min(phase["min_out"], gap(run))
 
     lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.316, 0.59, 0.316),))
-    run = drive(sc, [lane], seed=0, max_ticks=1500,
-                until_idle=False, on_tick=on_tick)
-    a = run.agents["r1"]
+    run = drive(sc, [lane], seed=0, max_ticks=600 if clear_of_mines else 1500, until_idle=False, on_tick=on_tick)
     assert phase["n"] == 1, "the robot never got into the corner"
-    assert any("boxed in: going back the way it came" in e for e in run.events["r1"]), run.events["r1"]
-    x, y = run.true_h("r1")  # a goal is for the detector's point h
-    assert math.hypot(x - 0.2, y - 0.15) < 0.03, (f"boxed in for good, h at ({x:.3f}, {y:.3f}): "
-                                                 f"{run.events['r1'][-6:]}")
-    assert a.task_state == "done"
     assert not run.collisions()
+    events = run.events["r1"]
+    if clear_of_mines:
+        assert not any("boxed in: " in e for e in events), events
+        assert any("no way out" in e for e in events), events
+        assert phase["min_out"] >= phase["at_stop"] - 0.004, phase
+        return
+    assert any("boxed in: going back the way it came" in e for e in events), events
+    x, y = run.true_h("r1")  # a goal is for the detector's point h
+    assert math.hypot(x - 0.2, y - 0.15) < 0.03, f"boxed in for good, h at ({x:.3f}, {y:.3f}): {events[-6:]}"
+    assert run.agents["r1"].task_state == "done"
     assert phase["min_out"] >= min(phase["min_in"], 0.075) - 0.004, phase
 
 
@@ -887,45 +895,6 @@ def way_out(sc: Scenario, clear_of_mines: bool) -> Scenario:
     for r in sc.robots:
         sc.profiles[r.profile] = replace(sc.profile(r), way_out_clear_of_mines=clear_of_mines)
     return sc
-
-
-def test_a_robot_boxed_in_over_ground_where_a_mine_was_found_since_stays_put():
-    """Seen in the fault runs: a robot stopped inside one keep-out's margin with another behind it and the
-    field's corner beside had no free cell it could drive to without nearing a mine. It went back along its own
-    trail, over ground its body stood on. But here the mine that boxes it in (found by another robot, say) lies
-    3.6 cm beside the way it came: its body went over the mine undetected, and going back would run over a
-    known mine (trial field-9 did so), and no way round keeps the safety filter's distance from it either. With
-    `way_out_clear_of_mines` (the default) it stays where it is, says it has no way out, and never nears the
-    mine; the coordinator gives its work to the others."""
-    sc = way_out(scenario(POCKET), True)
-    discs = ((0.463, 0.280),)
-    phase = {"n": 0, "at_stop": math.inf, "min_out": math.inf}
-
-    def gap(run: Run) -> float:
-        x, y, _ = run.true_pose("r1")
-        return min(math.hypot(x - mx, y - my) for mx, my in discs)
-
-    def on_tick(tick: int, run: Run) -> None:
-        a = run.agents["r1"]
-        if phase["n"] == 0:
-            if a.state != "moving" and tick > 5:
-                for mx, my in discs:
-                    a.on_known_mine(mx, my)
-                x, y, _ = run.true_pose("r1")
-                assert not a.grid.is_free(x, y) and a._escape() is None, "not boxed in: the test shows nothing"
-                phase["at_stop"] = gap(run)
-                a.on_task(Task(task_id="out", robot="r1", kind="home", goal=(0.2, 0.15)))
-                phase["n"] = 1
-        else:
-            phase["min_out"] = min(phase["min_out"], gap(run))
-
-    lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.316, 0.59, 0.316),))
-    run = drive(sc, [lane], seed=0, max_ticks=600, until_idle=False, on_tick=on_tick)
-    assert phase["n"] == 1, "the robot never got into the corner"
-    assert not any("boxed in: " in e for e in run.events["r1"]), run.events["r1"]
-    assert any("no way out" in e for e in run.events["r1"]), run.events["r1"]
-    assert phase["min_out"] >= phase["at_stop"] - 0.004, phase
-    assert not run.collisions()
 
 
 def test_a_way_out_does_not_go_back_over_the_approach_to_a_mine_it_found():
