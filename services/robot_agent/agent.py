@@ -679,13 +679,14 @@ class AgentCore:
         """Boxed in or in a pocket: the way out to free ground (with `goal`: ground the goal is reachable from),
         as body-centre points from where it stands, and what kind of way it is.
 
-        By default back along its trail (`_trail_back`): its body stood at every point of it without touching
-        anything. That is safe from obstacles, not from mines found since: a lane's body can cross a mine its
-        detector misses, and trial field-9 ran over a detected mine so. With the profile's
-        `way_out_clear_of_mines`, no way out may come nearer a known mine than the body radius and the keep-out
-        (9.5 cm), or than it stands where that is less: a way planned at the safety filter's margins over ground
-        it has swept (`_planned_way_out`), else the trail if it keeps so clear, else none (it stays put, and
-        says so). The safety filter lets the contact distance fall to the way's own least (`retrace_floor`)."""
+        With the profile's `way_out_clear_of_mines` (the default), no way out may come nearer a known mine than
+        the body radius and the keep-out (9.5 cm), or than it stands where that is less: a way planned at the
+        safety filter's margins over ground it has swept (`_planned_way_out`), else back along its trail if that
+        keeps so clear (`_trail_back`), else none (it stays put, and says so). Off, back along its trail
+        whatever it passes: its body stood at every point of it without touching anything, which is safe from
+        obstacles, not from mines found since (a lane's body can cross a mine its detector misses, and trial
+        field-9 ran over a detected mine so). The safety filter lets the contact distance fall to the way's own
+        least (`retrace_floor`)."""
         p = self.profile
         way = None
         if p.way_out_clear_of_mines:
@@ -739,10 +740,12 @@ class AgentCore:
                 blocked |= (cx - mx) ** 2 + (cy - my) ** 2 <= reach
         targets = ~g.blocked & ~blocked
         if goal is not None:
-            lg = self._components([goal[0]], [goal[1]])[0]
+            labels = ndimage.label(~g.blocked)[0]
+            gr, gc = (int(v) for v in g.world_to_cell(*goal))
+            lg = labels[gr, gc] if 0 <= gr < g.rows and 0 <= gc < g.cols else 0
             if lg == 0:
                 return None
-            targets &= ndimage.label(~g.blocked)[0] == lg
+            targets &= labels == lg
         if not targets.any():
             return None
         lead = [(o.x, o.y)]
@@ -779,11 +782,10 @@ class AgentCore:
         in the goal's connected free space), if that keeps clear_m from every known mine (`_mine_clear`). The body
         stood at every point of it without touching anything, so it is as safe from obstacles as coming was."""
         o = self.odom
-        pts = list(self.trail)
-        if len(pts) < 2:
+        if len(self.trail) < 2:
             return None
-        pts.reverse()
-        xs, ys = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        pts = np.asarray(self.trail, dtype=float)[::-1]
+        xs, ys = pts[:, 0], pts[:, 1]
         free = self.grid.is_free(xs, ys)
         if goal is not None:
             lg = self._components([goal[0]], [goal[1]])[0]
@@ -793,7 +795,7 @@ class AgentCore:
         hits = np.flatnonzero(free)
         if not len(hits):
             return None
-        back = np.vstack([[o.x, o.y], np.asarray(pts[: int(hits[0]) + 1], dtype=float)])
+        back = np.vstack([[o.x, o.y], pts[: int(hits[0]) + 1]])
         return back if self._mine_clear(back, clear_m) else None
 
     def _escape(self, search_m: float = 0.3, free: np.ndarray | None = None) -> tuple[float, float] | None:
