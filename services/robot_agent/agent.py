@@ -65,6 +65,7 @@ def _is_disc(shape, radius_m: float) -> bool:
 
 TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
 GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground ahead is checked
+MIN_LANE_PREFIX_M = 0.05  # a lane's free part before a blocked one is driven as a lane if at least this long
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
 SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
 SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
@@ -1048,6 +1049,19 @@ class AgentCore:
             return False
         rest = Leg(leg.kind, leg.target, path=remainder if len(remainder) > 1 else np.vstack([remainder, remainder]),
                    speed_mps=leg.speed_mps, lane=leg.lane, replans=leg.replans)
+        # the free part before the blocked one stays a lane: the detour used to start from here, driving that
+        # part as a transit (at the side-lead speed, 0.05 m/s, and off the lane's line): a lane that passed a
+        # known mine was so driven as a transit from its start, and left strips unswept beside its neighbours
+        cut = int(blocked_idx[0]) - 2
+        prefix = pts[:cut + 1] if cut > 0 else pts[:0]
+        if len(prefix) > 1 and float(np.hypot(*(prefix[-1] - prefix[0]))) >= MIN_LANE_PREFIX_M:
+            detour = Leg("transit", detour.target, speed_mps=leg.speed_mps, lane=leg.lane, approach=detour.approach)
+            first = Leg(leg.kind, (float(prefix[-1, 0]), float(prefix[-1, 1])), path=prefix, speed_mps=leg.speed_mps,
+                        lane=leg.lane, replans=leg.replans)
+            self._start_leg(first, events)
+            self.legs.popleft()
+            self.legs.extendleft([rest, detour, first])
+            return True
         self.legs.popleft()
         self.legs.appendleft(rest)
         self.legs.appendleft(detour)
@@ -1324,6 +1338,13 @@ class AgentCore:
                         self.safety_streak = 0
                         events.append("safety stop at the end of a transit: going on from here")
                         self.legs.popleft()
+                    elif self.safety_streak >= 10 and self.legs and self._robot_close():
+                        # held by a robot, not wedged: replanning on the grid (which has no robots) gives the
+                        # same path, and 12 of them gave up the lane. Two robots met head-on on a field's edge
+                        # so, each giving up a lane (a strip left for the gap rounds). Plan round the robot;
+                        # if that fails, wait (the no-progress watchdog ends a wait that never ends)
+                        self.safety_streak = 0
+                        self._replan_around_others(events)
                     elif self.safety_streak >= 10 and self.legs:  # wedged: replan from here
                         self.safety_streak = 0
                         o = self.odom

@@ -392,6 +392,38 @@ def test_a_mine_found_on_a_lane_is_passed_over_again_no_nearer_than_the_first_st
     assert seen_again >= 0.8 * (20 - first_misses)
 
 
+def test_a_lane_past_a_known_mine_is_swept_as_a_lane_up_to_the_keep_out_and_beyond_it():
+    """A lane whose body would cross a known mine's keep-out half way along: the part before the keep-out is
+    driven as a lane (the lane's line, the lane's speed), then a detour round the keep-out, then the rest of the
+    lane. (The detour used to start at the lane's start: the free part before the mine was driven as a transit,
+    at the side-lead speed and off the lane's line, and left strips unswept beside the neighbouring lanes.)"""
+    mine = (0.5, 0.24)
+    sc = scenario(ONE_MINE % mine)
+    task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.15, 0.2, 0.8, 0.2),))
+    kinds: list[tuple[float, str, float]] = []
+
+    def on_tick(tick: int, run: Run) -> None:
+        if tick == 0:
+            run.agents["r1"].on_known_mine(*mine)
+        a = run.agents["r1"]
+        if a.legs and a.legs[0].track is not None:
+            kinds.append((a.odom.h[0], a.legs[0].kind, a._last_u))
+
+    run = drive(sc, [task], seed=0, max_ticks=1500, on_tick=on_tick)
+    a = run.agents["r1"]
+    assert a.state != "moving", f"still moving after {run.ticks} ticks"
+    assert not run.known_run_overs and not run.collisions(), run.sim.contacts()
+    keep = a.profile.body_radius_m + a.profile.keepout_radius_m
+    before = [(k, u) for x, k, u in kinds if 0.2 <= x <= mine[0] - keep - 0.03 and u > 0.0]
+    assert before and all(k == "lane" for k, _ in before), sorted({k for k, _ in before})
+    assert max(u for _, u in before) > a.side_safe_speed + 0.02  # at the lane's speed, not a transit's
+    beyond = [k for x, k, u in kinds if x >= mine[0] + keep + 0.03 and u > 0.0]
+    assert "lane" in beyond
+    xs = np.arange(0.2, mine[0] - keep - 0.03, 0.01)
+    r, c = a.grid.world_to_cell(xs, np.full_like(xs, 0.2))
+    assert a.swept[r, c].all(), "the lane's free part before the keep-out is not all swept"
+
+
 TURN_MINE = """
 name = "turn-mine"
 [field]
