@@ -224,6 +224,7 @@ class AgentCore:
         self.legs: deque[Leg] = deque()
         self.metal_prev = False
         self.backoff: tuple[float, float] | None = None  # detection point we are backing away from
+        self.stopped_by_robot = False  # the safety filter's last stop was for a robot, not an obstacle or keep-out
         self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
         self.mines: list[tuple[float, float]] = []
@@ -878,9 +879,11 @@ class AgentCore:
             y += u * dt * math.sin(phi)
             ahead = self._contact_distance(x, y)
             if ahead < need and ahead < here - 1e-6 and (self.retrace_floor is None or ahead < self.retrace_floor):
+                self.stopped_by_robot = False
                 return 0.0, w, True
             near = min((math.hypot(rx - x, ry - y) for rx, ry in robots), default=math.inf)
             if near < need_r and near < here_r - 1e-6:
+                self.stopped_by_robot = True
                 return 0.0, w, True
         return u, w, False
 
@@ -1238,9 +1241,16 @@ class AgentCore:
         return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
                    for x, y, _p, st in self.others.values() if self.stamp_s - st <= 2.0)
 
-    def _replan_around_others(self, events: list[str]) -> None:
+    def _robot_moving_close(self) -> bool:
+        """A robot heard within 2 s, near enough to hold us (as `_robot_close`), that has moved in the last 3 s."""
+        o = self.odom
+        return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
+                   and self.stamp_s - self.others_moved.get(rid, -1e9) <= 3.0
+                   for rid, (x, y, _p, st) in self.others.items() if self.stamp_s - st <= 2.0)
+
+    def _replan_around_others(self, events: list[str]) -> bool:
         """Waited too long for a robot in the way: plan round it (an obstacle for this plan only); a lane is
-        left where the robot stands and re-joined beyond it."""
+        left where the robot stands and re-joined beyond it. True if a way round was planned."""
         leg = self.legs[0]
         saved = self.grid
         tmp = self.grid.copy()
@@ -1256,6 +1266,7 @@ class AgentCore:
             self.grid = saved
         if ok:
             events.append("planned round a robot in the way")
+        return ok
 
     # -- ticks ------------------------------------------------------------------------------------------------
     def on_telemetry(self, tel: Telemetry) -> TickResult:
@@ -1338,13 +1349,13 @@ class AgentCore:
                         self.safety_streak = 0
                         events.append("safety stop at the end of a transit: going on from here")
                         self.legs.popleft()
-                    elif self.safety_streak >= 10 and self.legs and self._robot_close():
-                        # held by a robot, not wedged: replanning on the grid (which has no robots) gives the
-                        # same path, and 12 of them gave up the lane. Two robots met head-on on a field's edge
-                        # so, each giving up a lane (a strip left for the gap rounds). Plan round the robot;
-                        # if that fails, wait (the no-progress watchdog ends a wait that never ends)
+                    elif (self.safety_streak >= 10 and self.legs and self.stopped_by_robot
+                          and self._replan_around_others(events)):
+                        # held by a robot (the last stop was for one): a replan on the grid (which has no
+                        # robots) gives the same path, and 12 of them gave up the lane. Two robots met head-on
+                        # on a field's edge so, each giving up a lane (a strip left for the gap rounds). So it
+                        # plans round the robot; if that fails, it is wedged as by an obstacle
                         self.safety_streak = 0
-                        self._replan_around_others(events)
                     elif self.safety_streak >= 10 and self.legs:  # wedged: replan from here
                         self.safety_streak = 0
                         o = self.odom

@@ -526,6 +526,23 @@ def test_two_robots_meeting_do_not_collide_and_both_arrive_in_50_runs(kind):
     assert len(refused) <= 3, f"{kind}: goals refused for a detection next to them too often: {refused}"
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_a_robot_held_by_a_robot_standing_in_its_way_plans_round_it_and_arrives(seed):
+    """r2 stands (idle, reporting its pose) on r1's straight way. r1 has the right of way, so it does not
+    yield; its safety filter stops it short of r2. It plans round r2 and arrives. (The stop used to count as
+    a wedge: 12 replans on the grid, which has no robots, gave the same path each time, and the leg was given
+    up; two robots so met head-on on a field's edge each gave up a lane, left for the gap rounds.)"""
+    rng = np.random.default_rng(seed)
+    y = 0.35 + float(rng.uniform(-0.02, 0.02))
+    sc = scenario(TWO % (0.15, y, 0.0, 0.85, y, 0.5 + float(rng.uniform(-0.03, 0.03)), y + float(rng.uniform(-0.01, 0.01)),
+                         math.pi / 2, 0.5, 0.6))
+    task = Task(task_id="nav-r1", robot="r1", kind="navigate", goal=(0.85, y))
+    run = drive(sc, [task], seed=seed, max_ticks=900)
+    assert not run.collisions(), run.collisions()[:2]
+    assert_arrived(run, "r1", (0.85, y), f"seed {seed}")
+    assert not any("giving up" in e for e in run.events["r1"]), run.events["r1"]
+
+
 # ----------------------------------------------------------------------------------------------------------
 # odometry: its uncertainty grows with distance, and it is honest about it
 
