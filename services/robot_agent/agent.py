@@ -1241,13 +1241,6 @@ class AgentCore:
         return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
                    for x, y, _p, st in self.others.values() if self.stamp_s - st <= 2.0)
 
-    def _robot_moving_close(self) -> bool:
-        """A robot heard within 2 s, near enough to hold us (as `_robot_close`), that has moved in the last 3 s."""
-        o = self.odom
-        return any(math.hypot(x - o.x, y - o.y) < 2 * self.profile.body_radius_m + 0.06
-                   and self.stamp_s - self.others_moved.get(rid, -1e9) <= 3.0
-                   for rid, (x, y, _p, st) in self.others.items() if self.stamp_s - st <= 2.0)
-
     def _replan_around_others(self, events: list[str]) -> bool:
         """Waited too long for a robot in the way: plan round it (an obstacle for this plan only); a lane is
         left where the robot stands and re-joined beyond it. True if a way round was planned."""
