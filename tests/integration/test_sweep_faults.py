@@ -55,9 +55,20 @@ DONE_WALL_S = 300.0  # the whole mission, in wall seconds, on a loaded 2-core ma
 TARGET = 0.97
 
 
-def _start(services, tmp_path: Path, *, skip: tuple[str, ...] = ()):
+# The agent-kill test's field is twice as large. A dead robot's body stays where it stopped, and a robot passing
+# it keeps 2 body radii and a margin off its centre: a band 37 cm wide is shut. On the 0.6 m field above, that
+# band and one mine's keep-out (or a false alarm's) walled the field in two: in-process, kill -9 of r2 at 40 s
+# (seed 1) left r1 and r3 on one side and the mission at 0.747 when its 900 s ran out; through the services, 1
+# run in 4 under load ended at 0.948 or took 1029 s. That is the robots keeping clear, not work left idle.
+SCENARIO_AGENT_KILL = (SCENARIO.replace("width = 0.9", "width = 1.2").replace("height = 0.6", "height = 0.9")
+                       .replace("x = 0.3\ny = 0.2", "x = 0.4\ny = 0.3").replace("x = 0.6\ny = 0.4", "x = 0.8\ny = 0.6")
+                       .replace("[0.06, 0.3, 0.0]", "[0.06, 0.45, 0.0]").replace("[0.06, 0.54, 0.0]", "[0.06, 0.84, 0.0]")
+                       .replace("time_limit_s = 900.0", "time_limit_s = 1800.0"))
+
+
+def _start(services, tmp_path: Path, *, skip: tuple[str, ...] = (), scenario: str = SCENARIO):
     scn = tmp_path / "faults.toml"
-    scn.write_text(SCENARIO)
+    scn.write_text(scenario)
     db, state = tmp_path / "mission.sqlite", tmp_path / "agents"
     coord_args = ("coordinator", "--scenario", str(scn), "--db", str(db))
     coord = services("coordinator", *coord_args)
@@ -69,6 +80,10 @@ def _start(services, tmp_path: Path, *, skip: tuple[str, ...] = ()):
     }
     return coord, coord_args, sim, agents, db, state
 
+
+def _tail(events: Recorder, n: int = 25) -> str:
+    """The mission's last events, for a failure's message: CI keeps no service logs."""
+    return "its last events:\n" + "\n".join(f"  {e.stamp_s:7.1f} {e.kind}: {e.text}" for _, e in events.items[-n:])
 
 def _store(db: Path) -> list[tuple[str, int]]:
     con = sqlite3.connect(str(db))
@@ -89,7 +104,7 @@ def _outbox_pending(state: Path, robot: str) -> int:
 def test_kill_9_one_agent_mid_sweep_the_others_finish_its_work(services, bus: Bus, tmp_path):
     states = Recorder(bus, bus.keys.mission_state, MissionState)
     events = Recorder(bus, bus.keys.event, Event)
-    coord, _, sim, agents, _, state = _start(services, tmp_path)
+    coord, _, sim, agents, _, state = _start(services, tmp_path, scenario=SCENARIO_AGENT_KILL)
     # mid-sweep: every robot has a package and r2 has swept some of it
     for rid in ROBOTS:
         events.wait(lambda e, r=rid: e.kind == "task_assigned" and e.robot == r and "package" in e.text, 60.0,
@@ -103,8 +118,8 @@ def test_kill_9_one_agent_mid_sweep_the_others_finish_its_work(services, bus: Bu
     # liveliness DELETE comes with the session's lease; the work goes back at once when it does
     assert t_lost - killed_at < 15.0
     _, done = states.wait(lambda m: m.done, DONE_WALL_S, "mission done without r2")
-    assert done.coverage >= TARGET, f"coverage {done.coverage:.3f} < {TARGET} after r2 was killed"
-    assert done.stamp_s < 900.0, "the mission ran out of time"
+    assert done.coverage >= TARGET, f"coverage {done.coverage:.3f} < {TARGET} after r2 was killed; {_tail(events)}"
+    assert done.stamp_s < 1800.0, f"the mission ran out of time; {_tail(events)}"
     # r2's package went to someone else: the packages assigned after the loss are all for r1 and r3
     later = [e for t, e in events.items if t > t_lost and e.kind == "task_assigned" and "package" in e.text]
     assert later, "no package handed out after r2 was lost: its unfinished work was not swept"

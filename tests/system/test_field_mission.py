@@ -111,11 +111,19 @@ def test_loss_and_delay_on_the_base_station_link(mission: FieldMission, loss_pct
 
 def test_kill_9_each_router_in_turn(mission: FieldMission) -> None:
     """kill -9 the robot hosts' routers, the simulator's and the base station's, one after the other, each
-    restarted at once (as systemd's Restart=always would); every client reconnects and the mission completes."""
+    restarted at once (as systemd's Restart=always would); every client reconnects and the mission completes.
+
+    The field is twice as wide as the other runs': the four kills and their reconnections take 20-30 s of wall
+    time, and the 0.7 m field's mission once ended (18 s of wall time) before the sim's router was killed. The
+    simulator stops when the mission is done, so its token never came back and the test failed on that."""
+    Path(mission.scenario).write_text(SCENARIO.replace("width = 0.7", "width = 1.4"))
     mission.start()
     assert mission.watch is not None
     assert mission.watch.wait(lambda e: e.get("state", {}).get("coverage", 0.0) > 0.1, MISSION_S)
     for host in ("rob1", "rob2", "sim", "base"):
+        with mission.watch.cond:
+            ended = [e for e in mission.watch.events if e.get("state", {}).get("done", False)]
+        assert not ended, f"the mission ended before {host}'s router was killed: nothing left to reconnect to"
         mission.topo.routers[host].kill9()
         restarted_at = time.monotonic()
         mission.topo.start_router(host)
