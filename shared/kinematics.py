@@ -115,6 +115,21 @@ class RobotProfile:
         return self.control_period_s + self.motor_dead_time_s + self.motor_time_constant_s
 
     @property
+    def coast_time_s(self) -> float:
+        """How long a robot whose agent died goes on under its last command: until the firmware's watchdog
+        trips (half a tick after the last pose, on average), then its stopping time at half speed on average.
+        Its last pose plus its velocity times this is where its body stands."""
+        return self.command_watchdog_s + 0.5 * self.control_period_s + 0.5 * self.stopping_time_s
+
+    def coasted(self, x: float, y: float, vx: float, vy: float) -> tuple[float, float]:
+        """Where a robot last seen at (x, y) moving at (vx, vy) stops once its commands end (the speed capped
+        at the safe sweep speed, which no agent exceeds: two poses close together in time give a wild estimate)."""
+        v = math.hypot(vx, vy)
+        top = self.safe_sweep_speed_mps()
+        k = self.coast_time_s * (min(1.0, top / v) if v > 0.0 else 0.0)
+        return x + vx * k, y + vy * k
+
+    @property
     def robot_plan_gap_m(self) -> float:
         """How far a planned centre keeps from another robot's: the safety filter's robot distance (2 body
         radii + 0.03) and a little more. A disc standing for a robot is this minus the planner's inflation."""

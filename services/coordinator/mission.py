@@ -68,6 +68,8 @@ class RobotState:
     lost_at: float | None = None  # mission time of the first report from any robot after its token went
     lost_pending: bool = False  # gone, and nobody has reported since (its grace has not started)
     sigma_m: float = 0.0  # its odometry's own uncertainty, from its last pose
+    v: tuple[float, float] = (0.0, 0.0)  # its velocity, from its last two poses
+    pose_s: float | None = None  # its last pose's stamp
     token: bool = False  # its liveliness token is present
     outbox: int = 0  # detections in its outbox not yet acknowledged, by its last status
     heard_since: float | None = None  # wall time of the first pose heard while its token is gone
@@ -350,6 +352,10 @@ class Mission:
             if not rs.alive and rs.heard_since is None:
                 rs.heard_since = wall_s
         hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
+        if rs.pose_s is not None and 0.0 < pose.stamp_s - rs.pose_s <= 0.5:
+            dt = pose.stamp_s - rs.pose_s
+            rs.v = ((pose.x - rs.xy[0]) / dt, (pose.y - rs.xy[1]) / dt)
+        rs.pose_s = pose.stamp_s
         rs.xy, rs.phi, rs.sigma_m = (pose.x, pose.y), pose.phi, pose.sigma_m
         for other in self.robots.values():
             if other.lost_pending:  # the first report since it went: its grace starts now
@@ -413,13 +419,14 @@ class Mission:
                 self._save_packages(new)
 
     def _lost_body(self, rs: RobotState) -> None:
-        """A robot gone mid-sweep stays where it was last seen (its watchdog stops it): its body is an
-        obstacle to the others' lanes, and the ground under it is not counted until it moves again."""
+        """A robot gone mid-sweep stops where its last pose and velocity take it before its watchdog trips: its
+        body is an obstacle to the others' lanes, and the ground under it is not counted until it moves again."""
         if self.kind != "sweep" or rs.robot in self._lost_bodies:
             return
         # sized so a lane's centre keeps the agents' distance from a robot
         radius = max(self.profile.body_radius_m, self.profile.robot_plan_gap_m - self.lanes.params.clearance_m)
-        body = (float(rs.xy[0]), float(rs.xy[1]), float(radius))
+        x, y = self.profile.coasted(rs.xy[0], rs.xy[1], *rs.v)  # its last command ran on until its watchdog
+        body = (float(x), float(y), float(radius))
         self._lost_bodies[rs.robot] = body
         self._add_obstacle(Circle(*body, known=True))
         self._refresh_free()

@@ -241,6 +241,7 @@ class AgentCore:
         # may go at full speed (SPEC section 5)
         self.swept = np.zeros(self.grid.occupied.shape, dtype=bool)
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
+        self.others_v: dict[str, tuple[float, float]] = {}  # each other robot's velocity, from its last two poses
         # robots silent for silent_robot_s (agent dead, link cut): planned round where last seen, since a stopped
         # robot's body stays in the field (its watchdog stops it); lifted when its poses come again
         self.silent: dict[str, tuple[float, float]] = {}
@@ -283,6 +284,9 @@ class AgentCore:
         prev = self.others.get(robot)
         if prev is None or math.hypot(x - prev[0], y - prev[1]) > 0.003 or abs(phi - prev[2]) > 0.05:
             self.others_moved[robot] = stamp_s
+        if prev is not None and 0.0 < stamp_s - prev[3] <= 0.5:
+            dt = stamp_s - prev[3]
+            self.others_v[robot] = ((x - prev[0]) / dt, (y - prev[1]) / dt)
         self.others[robot] = (x, y, phi, stamp_s)
 
     def _track_silent(self, events: list[str]) -> None:
@@ -292,12 +296,16 @@ class AgentCore:
         if self.stamp_s < wait:
             return
         back = []
-        for rid, (x, y, _phi, st) in self.others.items():
+        for rid, (x, y, phi, st) in self.others.items():
             quiet = self.stamp_s - st > wait
             if quiet and rid not in self.silent:
+                # where it stops if its agent died: its last command runs on until the watchdog. A robot killed
+                # on the agent-kill test's field stood 3.8 cm past its last pose, and another drove into it
+                x, y = self.profile.coasted(x, y, *self.others_v.get(rid, (0.0, 0.0)))
+                self.others[rid] = (x, y, phi, st)
                 self.silent[rid] = (x, y)
                 self.grid.add_disc(x, y, self._robot_disc_m())
-                events.append(f"{rid} silent for {wait:.1f} s: planned round where it was last seen")
+                events.append(f"{rid} silent for {wait:.1f} s: planned round where it stops, at ({x:.3f}, {y:.3f})")
             elif not quiet and rid in self.silent:
                 back.append(rid)
         if back:

@@ -751,6 +751,40 @@ kind = "sweep"
     assert "r2" not in a.silent and not a.grid.is_blocked(1.0, 0.6)
 
 
+def test_a_neighbour_gone_silent_while_moving_is_planned_round_where_its_watchdog_stops_it():
+    """Its last command runs on until its watchdog trips: the body stops past its last pose, along its velocity
+    from its last two poses; the planning grid and the safety filter hold it there."""
+    sc = scenario("""
+name = "silent-moving"
+[field]
+width = 1.5
+height = 1.0
+[[robots]]
+id = "r1"
+start = [0.2, 0.2, 0.0]
+[[robots]]
+id = "r2"
+start = [1.0, 0.6, 0.0]
+[mission]
+kind = "sweep"
+""")
+    sim = SimCore(sc, seed=1)
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    a.on_other_pose("r2", 0.99, 0.6, 0.0, 0.0)
+    a.on_other_pose("r2", 1.0, 0.6, 0.0, 0.1)  # 0.1 m/s along +x
+    while sim.time_s <= a.profile.silent_robot_s + 0.35:
+        a.on_telemetry(sim.telemetry("r1"))
+        sim.step()
+    stop_x = 1.0 + 0.1 * a.profile.coast_time_s
+    assert "r2" in a.silent
+    sx, sy = a.silent["r2"]
+    assert abs(sx - stop_x) < 1e-9 and abs(sy - 0.6) < 1e-9, f"planned round ({sx:.3f}, {sy:.3f})"
+    assert a.grid.is_blocked(stop_x + 0.02, 0.6)
+    # driving at where it stopped is stopped, from a place the last pose alone would have let pass
+    a.odom.x, a.odom.y, a.odom.phi = stop_x, 0.6 - 0.175, math.pi / 2
+    assert math.hypot(a.odom.x - 1.0, a.odom.y - 0.6) > 2 * a.profile.body_radius_m + 0.03 + 0.004
+    assert a._safety_filter(0.1, 0.0)[2]
+
 POCKET = """
 name = "pocket"
 [field]

@@ -61,6 +61,23 @@ def test_a_robot_lost_mid_sweep_is_an_obstacle_where_it_stands_until_it_comes_ba
     assert _cell_free(again, x, y), "the robot is back: its old place is free ground again"
 
 
+def test_a_robot_lost_while_moving_is_an_obstacle_where_its_watchdog_stops_it(tmp_path):
+    """Its last command runs on until the firmware's watchdog trips: the body stands past its last pose, along
+    its velocity (in-process, a robot killed at 10 s stood 3.8 cm past it, and another drove into it)."""
+    sc = parse_scenario(tomllib.loads(SCENARIO)).resolved()
+    m = Mission(sc, Store(tmp_path / "mission.sqlite"))
+    for rid in ("r1", "r2"):
+        m.on_alive(rid, True)
+    m.tick(0.0)
+    m.on_pose(Pose(robot="r2", tick=10, stamp_s=1.0, x=0.6, y=0.42, phi=0.0, sweeping=True))
+    m.on_pose(Pose(robot="r2", tick=11, stamp_s=1.1, x=0.61, y=0.42, phi=0.0, sweeping=True))
+    m.on_alive("r2", False)
+    x, y, _r = m._lost_bodies["r2"]
+    coast = 0.1 * m.profile.coast_time_s
+    assert coast > 0.04
+    assert abs(x - (0.61 + coast)) < 1e-9 and abs(y - 0.42) < 1e-9, f"the body is at ({x:.3f}, {y:.3f})"
+    assert not _cell_free(m, 0.61 + coast + 0.9 * m.profile.body_radius_m, 0.42), "the ground it coasted onto"
+
 def test_regions_allocation_gives_each_robot_its_own_region_and_survives_a_restart(tmp_path):
     """`mission.allocation = "regions"`: each robot's first package is its region's first, the regions are
     saved, and a restarted coordinator has the same regions and owners."""
