@@ -714,10 +714,7 @@ def test_link_lost_is_reported_and_cleared_by_the_next_tick():
     assert res.status_changed and a.status().link_ok and a.status().state == "moving"
 
 
-def test_a_silent_robot_is_planned_round_where_it_was_last_seen_until_it_reports_again():
-    """A neighbour whose agent died stands where its watchdog stopped it: after silent_robot_s without its pose
-    it is an obstacle of the planning grid (and of the safety filter); its next pose lifts that."""
-    sc = scenario("""
+SILENT = """
 name = "silent"
 [field]
 width = 1.5
@@ -730,7 +727,13 @@ id = "r2"
 start = [1.0, 0.6, 0.0]
 [mission]
 kind = "sweep"
-""")
+"""
+
+
+def test_a_silent_robot_is_planned_round_where_it_was_last_seen_until_it_reports_again():
+    """A neighbour whose agent died stands where its watchdog stopped it: after silent_robot_s without its pose
+    it is an obstacle of the planning grid (and of the safety filter); its next pose lifts that."""
+    sc = scenario(SILENT)
     sim = SimCore(sc, seed=1)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     wait = a.profile.silent_robot_s
@@ -754,20 +757,7 @@ kind = "sweep"
 def test_a_neighbour_gone_silent_while_moving_is_planned_round_where_its_watchdog_stops_it():
     """Its last command runs on until its watchdog trips: the body stops past its last pose, along its velocity
     from its last two poses; the planning grid and the safety filter hold it there."""
-    sc = scenario("""
-name = "silent-moving"
-[field]
-width = 1.5
-height = 1.0
-[[robots]]
-id = "r1"
-start = [0.2, 0.2, 0.0]
-[[robots]]
-id = "r2"
-start = [1.0, 0.6, 0.0]
-[mission]
-kind = "sweep"
-""")
+    sc = scenario(SILENT)
     sim = SimCore(sc, seed=1)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     a.on_other_pose("r2", 0.99, 0.6, 0.0, 0.0)
