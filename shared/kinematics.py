@@ -65,7 +65,7 @@ class RobotProfile:
     robot_clearance_m: float = 0.3  # another robot nearer than this, ahead, triggers right-of-way
     package_spacing_m: float = 0.3  # the coordinator keeps a robot's next package this far from others' work
     park_clearance_m: float = 0.35  # an idle robot parks this far from the work left and the other robots
-    silent_robot_s: float = 2.0  # another robot's pose this old: planned round where it was last seen
+    silent_robot_s: float = 2.0  # another robot's pose this old: planned round where it stops (coasted)
     stuck_timeout_s: float = 20.0  # a leg that has not moved the robot for this long is given up
     retreat_max_m: float = 0.12  # how far a robot giving way reverses out of the way of one with right of way
     align_threshold_rad: float = 1.75  # a leg starting further than this from the heading begins with a turn

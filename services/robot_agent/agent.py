@@ -242,7 +242,7 @@ class AgentCore:
         self.swept = np.zeros(self.grid.occupied.shape, dtype=bool)
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.others_v: dict[str, tuple[float, float]] = {}  # each other robot's velocity, from its last two poses
-        # robots silent for silent_robot_s (agent dead, link cut): planned round where last seen, since a stopped
+        # robots silent for silent_robot_s (agent dead, link cut): planned round where they stop, since a stopped
         # robot's body stays in the field (its watchdog stops it); lifted when its poses come again
         self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
