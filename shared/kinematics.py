@@ -215,6 +215,14 @@ def _apply(profile: RobotProfile, data: dict[str, Any], where: str) -> RobotProf
     return replace(profile, **clean)
 
 
+def pose_velocity(x0: float, y0: float, s0: float, x1: float, y1: float, s1: float) -> tuple[float, float] | None:
+    """Another robot's velocity from two of its poses (stamps s0 < s1), or None if they are too far apart in
+    time (over 0.5 s: a gap in its reports, not its motion) or out of order."""
+    dt = s1 - s0
+    if not 0.0 < dt <= 0.5:
+        return None
+    return (x1 - x0) / dt, (y1 - y0) / dt
+
 def point_h(x, y, phi, a: float):
     """Point h, `a` metres ahead of the axle midpoint on the heading."""
     return x + a * np.cos(phi), y + a * np.sin(phi)

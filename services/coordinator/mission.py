@@ -29,7 +29,7 @@ from services.coordinator.lanes import (
 )
 from services.coordinator.store import PackageRow, Store
 from shared.geometry import Circle
-from shared.kinematics import point_h
+from shared.kinematics import point_h, pose_velocity
 from shared.messages import (
     Detection,
     DetectionAck,
@@ -352,9 +352,9 @@ class Mission:
             if not rs.alive and rs.heard_since is None:
                 rs.heard_since = wall_s
         hx, hy = (float(v) for v in point_h(pose.x, pose.y, pose.phi, self.profile.detector_offset_m))
-        if rs.pose_s is not None and 0.0 < pose.stamp_s - rs.pose_s <= 0.5:
-            dt = pose.stamp_s - rs.pose_s
-            rs.v = ((pose.x - rs.xy[0]) / dt, (pose.y - rs.xy[1]) / dt)
+        v = pose_velocity(*rs.xy, rs.pose_s, pose.x, pose.y, pose.stamp_s) if rs.pose_s is not None else None
+        if v is not None:
+            rs.v = v
         rs.pose_s = pose.stamp_s
         rs.xy, rs.phi, rs.sigma_m = (pose.x, pose.y), pose.phi, pose.sigma_m
         for other in self.robots.values():

@@ -27,7 +27,7 @@ from services.robot_agent.planning import get_planner, smooth_path
 from services.robot_agent.planning._core import segments_free
 from shared.geometry import Circle
 from shared.grid import OccupancyGrid
-from shared.kinematics import RobotProfile, limit_wheels, uw_from_wheels, wrap_angle
+from shared.kinematics import RobotProfile, limit_wheels, pose_velocity, uw_from_wheels, wrap_angle
 from shared.messages import Command, Pose, Status, Task, Telemetry, Trace
 from shared.scenario import RobotSpec, Scenario
 
@@ -284,9 +284,9 @@ class AgentCore:
         prev = self.others.get(robot)
         if prev is None or math.hypot(x - prev[0], y - prev[1]) > 0.003 or abs(phi - prev[2]) > 0.05:
             self.others_moved[robot] = stamp_s
-        if prev is not None and 0.0 < stamp_s - prev[3] <= 0.5:
-            dt = stamp_s - prev[3]
-            self.others_v[robot] = ((x - prev[0]) / dt, (y - prev[1]) / dt)
+        v = pose_velocity(prev[0], prev[1], prev[3], x, y, stamp_s) if prev is not None else None
+        if v is not None:
+            self.others_v[robot] = v
         self.others[robot] = (x, y, phi, stamp_s)
 
     def _track_silent(self, events: list[str]) -> None:

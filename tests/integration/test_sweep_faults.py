@@ -85,6 +85,7 @@ def _tail(events: Recorder, n: int = 25) -> str:
     """The mission's last events, for a failure's message: CI keeps no service logs."""
     return "its last events:\n" + "\n".join(f"  {e.stamp_s:7.1f} {e.kind}: {e.text}" for _, e in events.items[-n:])
 
+
 def _store(db: Path) -> list[tuple[str, int]]:
     con = sqlite3.connect(str(db))
     try:

@@ -122,7 +122,7 @@ def test_kill_9_each_router_in_turn(mission: FieldMission) -> None:
     assert mission.watch.wait(lambda e: e.get("state", {}).get("coverage", 0.0) > 0.1, MISSION_S)
     for host in ("rob1", "rob2", "sim", "base"):
         with mission.watch.cond:
-            ended = [e for e in mission.watch.events if e.get("state", {}).get("done", False)]
+            ended = any(e.get("state", {}).get("done", False) for e in mission.watch.events)
         assert not ended, f"the mission ended before {host}'s router was killed: nothing left to reconnect to"
         mission.topo.routers[host].kill9()
         restarted_at = time.monotonic()
