@@ -128,7 +128,7 @@ class Scorer:
                 self.first_tick_wall = time.monotonic()
             if self.truth is None or msg.tick >= self.truth.tick:
                 self.truth = msg
-            self.cond.notify_all()
+            # no notify: the truth comes every tick, the wait loop looks at its time limit twice a second
 
     def _on_map(self, msg: MapUpdate, key: str) -> None:
         with self.cond:

@@ -15,7 +15,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
@@ -112,6 +112,40 @@ class BusStats:
         return sum(self.rejected.values())
 
 
+class Polled(Generic[M]):
+    """The reading end of Bus.subscribe_polled: `drain()` gives every valid message received since the last
+    call, oldest first, as (message, key); invalid payloads are counted and logged like a subscriber's."""
+
+    def __init__(self, bus: Bus, key: str, cls: type[M]):
+        self.bus = bus
+        self.key = key
+        self.cls = cls
+        self.subscriber: Any = None  # the zenoh subscriber now declared (a new one after Bus.redeclare)
+
+    def drain(self) -> list[tuple[M, str]]:
+        out: list[tuple[M, str]] = []
+        sub = self.subscriber
+        if sub is None:
+            return out
+        while True:
+            try:
+                sample = sub.try_recv()
+            except Exception:  # undeclared (closing, or declared anew meanwhile): nothing more from this one
+                return out
+            if sample is None:
+                return out
+            if sample.kind != zenoh.SampleKind.PUT:
+                continue
+            k = str(sample.key_expr)
+            try:
+                msg = self.cls.decode(sample.payload.to_bytes())
+            except MessageError as e:
+                self.bus._reject(self.key, e, where=k)
+                continue
+            self.bus.stats.received[self.key] += 1
+            out.append((msg, k))
+
+
 class Bus:
     """One zenoh session with typed helpers. Use as a context manager so it closes on any exit."""
 
@@ -192,6 +226,21 @@ class Bus:
                 log.exception("%s: handler for %s failed", self.name, k)
 
         return self._declare(lambda: self.session.declare_subscriber(key, on_sample))
+
+    def subscribe_polled(self, key: str, cls: type[M], *, capacity: int = 256) -> Polled[M]:
+        """A subscription that runs no Python per message: zenoh keeps the last `capacity` samples on `key` in
+        a ring (the oldest dropped when full, never blocking zenoh's thread), and `Polled.drain()` decodes
+        and returns them when the owner asks. For a stream the owner reads at its own pace (each tick), where
+        a callback per message would cost a thread wake-up and the GIL for every sample."""
+        polled: Polled[M] = Polled(self, key, cls)
+
+        def make() -> Any:
+            sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+            polled.subscriber = sub
+            return sub
+
+        self._declare(make)
+        return polled
 
     def _declare(self, make: Callable[[], Any], *, again: bool = True) -> Any:
         """Declare with `make` and keep it (undeclared on close; declared anew by redeclare() if `again`)."""

@@ -115,6 +115,11 @@ class OccupancyGrid:
         row = np.floor((np.asarray(y, dtype=float) - self.origin_m[1]) / self.cell_m).astype(np.int64)
         return row, col
 
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        """`world_to_cell` of one point, as Python ints (the same arithmetic, without numpy's per-call cost)."""
+        return (math.floor((float(y) - self.origin_m[1]) / self.cell_m),
+                math.floor((float(x) - self.origin_m[0]) / self.cell_m))
+
     def cell_to_world(self, row, col):
         """(x, y) metres of the centres of cells (row, col)."""
         x = self.origin_m[0] + (np.asarray(col, dtype=float) + 0.5) * self.cell_m

@@ -127,17 +127,23 @@ class CoverageGrid:
     def mark_segments(self, segments: np.ndarray, radius_m: float) -> int:
         return mark_segments(self.swept, self.origin, self.cell_m, segments, radius_m)
 
-    def on_pose(self, robot: str, x: float, y: float, radius_m: float, sweeping: bool = True) -> int:
-        """One reported position of h: marks the segment from this robot's previous one (if sweeping)."""
+    def segment(self, robot: str, x: float, y: float, sweeping: bool = True) -> tuple[float, float, float, float] | None:
+        """One reported position of h: the segment swept from this robot's previous one (a point after a
+        jump or as the first), None if not sweeping. For `mark_segments`, one pass for many poses."""
         prev = self._last.get(robot)
         self._last[robot] = (x, y)
         if not sweeping:
-            return 0
+            return None
         if prev is None or math.hypot(x - prev[0], y - prev[1]) > self.max_gap_m:
             prev = (x, y)
-        return mark_segments(
-            self.swept, self.origin, self.cell_m, np.array([[prev[0], prev[1], x, y]]), radius_m
-        )
+        return (prev[0], prev[1], x, y)
+
+    def on_pose(self, robot: str, x: float, y: float, radius_m: float, sweeping: bool = True) -> int:
+        """One reported position of h: marks the segment from this robot's previous one (if sweeping)."""
+        seg = self.segment(robot, x, y, sweeping)
+        if seg is None:
+            return 0
+        return mark_segments(self.swept, self.origin, self.cell_m, np.array([seg]), radius_m)
 
     def forget(self, robot: str) -> None:
         """A robot gone: its next pose starts a new path."""

@@ -343,9 +343,23 @@ class Mission:
             self.store.set_task_state(rs.task.task_id, "active", st.stamp_s)
 
     def on_pose(self, pose: Pose, wall_s: float | None = None) -> None:
+        self.on_poses([pose], wall_s)
+
+    def on_poses(self, poses: list[Pose], wall_s: float | None = None) -> None:
+        """Poses in the order they came (the service reads them in batches): each robot's state and the mine
+        map pose by pose, the ground swept between consecutive poses marked in one pass at the end."""
+        segments: list[tuple[float, float, float, float]] = []
+        for pose in poses:
+            seg = self._on_pose(pose, wall_s)
+            if seg is not None:
+                segments.append(seg)
+        if segments:
+            self.cov.mark_segments(np.array(segments), self.profile.detector_radius_m)
+
+    def _on_pose(self, pose: Pose, wall_s: float | None) -> tuple[float, float, float, float] | None:
         rs = self.robots.get(pose.robot)
         if rs is None:
-            return
+            return None
         self.stamp_s = max(self.stamp_s, pose.stamp_s)
         if wall_s is not None:
             rs.heard_wall = wall_s
@@ -360,13 +374,13 @@ class Mission:
         for other in self.robots.values():
             if other.lost_pending:  # the first report since it went: its grace starts now
                 other.lost_pending, other.lost_at = False, self.stamp_s
-        r = self.profile.detector_radius_m
-        self.cov.on_pose(pose.robot, hx, hy, r, pose.sweeping)
+        seg = self.cov.segment(pose.robot, hx, hy, pose.sweeping)
         if pose.sweeping and not pose.metal and rs.last_h is not None:
             step = math.hypot(hx - rs.last_h[0], hy - rs.last_h[1])
             if step > 1e-4:
                 self.map.add_miss(hx, hy, step_m=step)
         rs.last_h = (hx, hy)
+        return seg
 
     def on_track(self, track: SweptTrack) -> int:
         """Ground a robot swept while this coordinator could not hear it: counted as swept (segments longer

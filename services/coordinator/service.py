@@ -20,6 +20,7 @@ TICK_S = 0.2  # wall seconds between housekeeping rounds (re-sends, map publicat
 REDECLARE_S = 5.0  # while a robot is silent, the subscriptions are declared anew this often
 REDECLARE_LATE_AFTER_S = 60.0  # ... and once every silent robot has been so for this long (gone for good?),
 REDECLARE_LATE_S = 30.0  # this often: each redeclaration drops the others' messages for a moment
+POSE_RING = 8192  # poses kept between two reads: 0.2 s of wall time is 10 s of a 50x lockstep, 40 robots at 10 Hz
 MAP_HEARTBEAT_S = 1.0  # the map goes out at least this often, changed or not: the agents' coordinator heartbeat
 CHECKPOINT_S = 2.0  # save coverage and the map at least this often, in wall seconds and in mission seconds (a
 # lockstep simulation runs many mission seconds per wall second: a crash must not lose more than this of work)
@@ -39,7 +40,9 @@ class CoordinatorService:
         k = self.keys
         bus.watch(k.alive_robots, self._on_alive)
         bus.subscribe(k.all_robots("status"), Status, self._on_status)
-        bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
+        # poses are read in batches (each housekeeping round, and before any other message is handled, so the
+        # mission sees everything in order): one coverage pass for many poses, no callback per pose
+        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose, capacity=POSE_RING)
         bus.subscribe(k.all_robots("detection"), Detection, self._on_detection)
         bus.subscribe(k.all_robots("track"), SweptTrack, self._on_track)
         bus.queryable(k.mission_state, self._state_query)
@@ -52,6 +55,7 @@ class CoordinatorService:
 
     def _on_alive(self, key: str, up: bool) -> None:
         with self.lock:
+            self._read_poses()
             self.mission.on_alive(key.rsplit("/", 1)[-1], up)
         self._flush()
 
@@ -60,21 +64,27 @@ class CoordinatorService:
             self.bus.stats.rejected[key] += 1
             return
         with self.lock:
+            self._read_poses()
             self.mission.on_status(st)
         self._flush()
 
-    def _on_pose(self, pose: Pose, key: str) -> None:
-        if pose.robot != self._robot_of(key):
-            self.bus.stats.rejected[key] += 1
-            return
-        with self.lock:
-            self.mission.on_pose(pose, wall_s=time.monotonic())
+    def _read_poses(self) -> None:
+        """Every pose received since the last read, in order (the caller holds the lock)."""
+        poses = []
+        for pose, key in self.poses.drain():
+            if pose.robot != self._robot_of(key):
+                self.bus.stats.rejected[self.poses.key] += 1  # a robot may only report under its own key
+                continue
+            poses.append(pose)
+        if poses:
+            self.mission.on_poses(poses, wall_s=time.monotonic())
 
     def _on_track(self, track: SweptTrack, key: str) -> None:
         if track.robot != self._robot_of(key):
             self.bus.stats.rejected[key] += 1
             return
         with self.lock:
+            self._read_poses()
             self.mission.on_track(track)
         self._flush()
 
@@ -83,6 +93,7 @@ class CoordinatorService:
             self.bus.stats.rejected[key] += 1  # a robot may only report under its own key
             return
         with self.lock:
+            self._read_poses()
             self.mission.on_detection(det)
         self._flush()
 
@@ -90,12 +101,14 @@ class CoordinatorService:
         if params:
             raise QueryRefused(f"{key} takes no parameters, got {sorted(params)}")
         with self.lock:
+            self._read_poses()
             return self.mission.state()
 
     def _snapshot_query(self, key: str, params: dict[str, str]) -> MapSnapshot:
         if params:
             raise QueryRefused(f"{key} takes no parameters, got {sorted(params)}")
         with self.lock:
+            self._read_poses()
             return self.mission.snapshot()
 
     def _flush(self, tasks=()) -> None:
@@ -152,6 +165,7 @@ class CoordinatorService:
         while not self.stop.wait(TICK_S):
             now = time.monotonic()
             with self.lock:
+                self._read_poses()
                 resend = self.mission.tick(now)
                 done = self.mission.done
                 stamp = self.mission.stamp_s
@@ -163,6 +177,7 @@ class CoordinatorService:
                     self.mission.checkpoint()
                 last_ck, last_ck_stamp = now, stamp
         with self.lock:
+            self._read_poses()
             self.mission.checkpoint()
         return 0
 

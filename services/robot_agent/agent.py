@@ -611,7 +611,7 @@ class AgentCore:
         g = self.grid
         if bool(g.is_free(x, y)):
             return (x, y)
-        r0, c0 = (int(v) for v in g.world_to_cell(x, y))
+        r0, c0 = g.cell_of(x, y)
         k = int(math.ceil(search_m / g.cell_m))
         rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
         cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))
@@ -751,7 +751,7 @@ class AgentCore:
         targets = ~g.blocked & ~blocked
         if goal is not None:
             labels = ndimage.label(~g.blocked)[0]
-            gr, gc = (int(v) for v in g.world_to_cell(*goal))
+            gr, gc = g.cell_of(*goal)
             lg = labels[gr, gc] if 0 <= gr < g.rows and 0 <= gc < g.cols else 0
             if lg == 0:
                 return None
@@ -759,7 +759,7 @@ class AgentCore:
         if not targets.any():
             return None
         lead = [(o.x, o.y)]
-        r0, c0 = (int(v) for v in g.world_to_cell(o.x, o.y))
+        r0, c0 = g.cell_of(o.x, o.y)
         if not (0 <= r0 < g.rows and 0 <= c0 < g.cols):
             return None
         if blocked[r0, c0]:
@@ -767,7 +767,7 @@ class AgentCore:
             if cell is None:
                 return None
             lead.append(cell)
-            r0, c0 = (int(v) for v in g.world_to_cell(*cell))
+            r0, c0 = g.cell_of(*cell)
         visited = self.swept.copy()
         if self.trail:
             tr = np.asarray(self.trail, dtype=float)
@@ -815,7 +815,7 @@ class AgentCore:
         safety filter lets through, after a turn on the spot to face it). `free`: the free cells of another grid
         (a way out's, `_planned_way_out`) instead of the planning grid's."""
         g, o = self.grid, self.odom
-        r0, c0 = (int(v) for v in g.world_to_cell(o.x, o.y))
+        r0, c0 = g.cell_of(o.x, o.y)
         k = int(math.ceil(search_m / g.cell_m))
         rr, cc = np.meshgrid(np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows)),
                              np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols)), indexing="ij")
@@ -854,7 +854,7 @@ class AgentCore:
             self._edt = (ndimage.distance_transform_edt(~occ) * g.cell_m if occ is not None and occ.any()
                          else np.full(g.shape, np.inf))
             self._edt_version = g.version
-        r, c = (int(v) for v in g.world_to_cell(x, y))
+        r, c = g.cell_of(x, y)
         if not (0 <= r < g.rows and 0 <= c < g.cols):
             return 0.0
         x0, y0, x1, y1 = self.scenario.field.bounds
@@ -1598,7 +1598,7 @@ class AgentCore:
         """The grid's cells round (x, y): (rows, cols, inside), inside[i, j] for the cell centres within
         `radius_m`; None off the grid. Cells off the grid (beyond the field) are not in it."""
         g = self.grid
-        r0, c0 = (int(v) for v in g.world_to_cell(x, y))
+        r0, c0 = g.cell_of(x, y)
         k = int(math.ceil(radius_m / g.cell_m)) + 1
         rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
         cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))

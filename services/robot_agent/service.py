@@ -62,7 +62,9 @@ class AgentService:
         k = self.keys
         bus.subscribe(k.robot(robot_id, "task"), Task, self._on_task)
         bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
-        bus.subscribe(k.all_robots("pose"), Pose, self._on_pose)
+        # the others' poses are read at each tick (and while the link is silent), not a callback per pose: with
+        # 8 robots at 10 Hz a callback each was most of an agent's CPU in lockstep
+        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose)
         bus.subscribe(k.map_update, MapUpdate, self._on_map)
         self.track = SweptRecorder(self.profile.detector_offset_m, recent_s=TRACK_RECENT_S)
         self.coordinator_heard: float | None = None  # wall time of the coordinator's last message to us
@@ -137,11 +139,11 @@ class AgentService:
         self.outbox.ack(ack.seq)
         self._heard_coordinator()
 
-    def _on_pose(self, pose: Pose, key: str) -> None:
-        if pose.robot == self.robot:
-            return
-        with self.lock:
-            self.core.on_other_pose(pose.robot, pose.x, pose.y, pose.phi, pose.stamp_s)
+    def _read_poses(self) -> None:
+        """Every other robot's pose received since the last call, oldest first (the caller holds the lock)."""
+        for pose, _key in self.poses.drain():
+            if pose.robot != self.robot:
+                self.core.on_other_pose(pose.robot, pose.x, pose.y, pose.phi, pose.stamp_s)
 
     def _on_map(self, msg: MapUpdate, key: str) -> None:
         with self.lock:
@@ -152,6 +154,7 @@ class AgentService:
     def _on_telemetry(self, tel: Telemetry) -> None:
         with self.lock:
             self.last_tick_wall = time.monotonic()
+            self._read_poses()
             res = self.core.on_telemetry(tel)
             status = None
             if res.status_changed or tel.stamp_s - self.last_status_s >= 1.0:
@@ -192,6 +195,7 @@ class AgentService:
         timeout = self.profile.link_timeout_s
         while not self.stop.wait(timeout / 5):
             with self.lock:
+                self._read_poses()
                 silent = time.monotonic() - self.last_tick_wall > timeout
                 changed = silent and self.core.on_link_lost()
                 status = self.core.status(len(self.outbox)) if changed else None

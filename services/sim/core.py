@@ -151,6 +151,7 @@ class SimCore:
         self._battery = self.drive.battery_v()
         self._telemetry_cache: dict[int, Telemetry] = {}
         self._always_check = False  # tests: take the sub-step-by-sub-step path even when nothing is near
+        self.moves = {"free": 0, "near": 0, "checked": 0}  # ticks by path (see step)
 
     # ----------------------------------------------------------------------------------------------------------
     # inputs
@@ -241,10 +242,25 @@ class SimCore:
         a = self.detector_offset_m
         hx0, hy0 = x0 + a * np.cos(phi0), y0 + a * np.sin(phi0)
         near_obs, near_robots = self._broad_phase()
-        if near_obs is None and near_robots is None and not self._always_check:
-            x, y, phi, hx, hy, h_path = self._move_free(x0, y0, phi0, slip)
+        moved = None
+        if self._always_check:
+            pass
+        elif near_obs is None and near_robots is None:
+            moved = self._move_free(x0, y0, phi0, slip)
+            self.moves["free"] += 1
+        else:  # something near: the free motion, kept if none of its sub-steps touches anything
+            saved = self.drive.save()
+            moved = self._move_free(x0, y0, phi0, slip)
+            if self._touches(moved[6], moved[7], near_obs, near_robots):
+                self.drive.restore(saved)
+                moved = None
+            else:
+                self.moves["near"] += 1
+        if moved is not None:
+            x, y, phi, hx, hy, h_path = moved[:6]
             collided = np.zeros(n, dtype=bool)
         else:
+            self.moves["checked"] += 1
             x, y, phi, hx, hy, h_path, collided = self._move_checked(
                 x0, y0, phi0, slip, near_obs, near_robots
             )
@@ -266,7 +282,8 @@ class SimCore:
 
     def _move_free(self, x0, y0, phi0, slip):
         """The tick's motion when no contact is possible: the motors sub-step by sub-step, then every body's
-        path at once (the same operations, in the same order, as `_move_checked`, so the same bits)."""
+        path at once (the same operations, in the same order, as `_move_checked`, so the same bits). Also
+        returns the centres before and after each sub-step, (substeps + 1, n) each, for `_touches`."""
         p = self.params
         turns = np.stack([self.drive.substep(j) for j in range(p.substeps)])  # (substeps, n, 2)
         ds, dphi = body_move(turns, p, slip)
@@ -282,7 +299,29 @@ class SimCore:
         hxs, hys = xs + a * np.cos(phis), ys + a * np.sin(phis)
         steps = np.hypot(np.diff(hxs, axis=0), np.diff(hys, axis=0))
         h_path = np.cumsum(np.concatenate([np.zeros((1, self.n)), steps]), axis=0)[-1]
-        return xs[-1], ys[-1], phis[-1], hxs[-1], hys[-1], h_path
+        return xs[-1], ys[-1], phis[-1], hxs[-1], hys[-1], h_path, xs, ys
+
+    def _touches(self, xs: np.ndarray, ys: np.ndarray, near_obs, near_robots) -> bool:
+        """Would the bodies' free paths (centres before and after each sub-step, (substeps + 1, n)) make a
+        contact that `_move_checked` blocks on some sub-step: a body cutting deeper into an obstacle, or two
+        bodies overlapping and closer than before? The same tests on the same numbers, every sub-step at once."""
+        radius = self.body_radius_m
+        if near_obs is not None:
+            rows, cols = near_obs
+            k = xs.shape[0]
+            gap = self.world_model.clearance(xs[:, rows].ravel(), ys[:, rows].ravel(), np.tile(radius[rows], k))
+            gap = gap.reshape(k, len(rows), -1)[:, :, cols]
+            if ((gap[1:] < 0.0) & (gap[1:] < gap[:-1] - 1e-5)).any():
+                return True
+        if near_robots is not None:
+            px, py = xs[:, near_robots], ys[:, near_robots]
+            dist = np.hypot(px[:, :, None] - px[:, None, :], py[:, :, None] - py[:, None, :])
+            r = radius[near_robots]
+            limit = r[:, None] + r[None, :]
+            np.fill_diagonal(limit, -1.0)
+            if ((dist[1:] < limit) & (dist[1:] < dist[:-1] - 1e-5)).any():
+                return True
+        return False
 
     def _move_checked(self, x0, y0, phi0, slip, near_obs, near_robots):
         """The tick's motion sub-step by sub-step, stopping bodies at contacts (see `_broad_phase`)."""

@@ -327,6 +327,17 @@ class Drive:
         self.charge_used_ah = self.charge_used_ah + self.current_a * (p.substep_s / 3600.0)
         return turn
 
+    _STATE = ("integral", "error_prev", "output_pct", "pwm", "speed_pct", "angle_rad", "counts_at_pid",
+              "charge_used_ah", "current_a", "history", "head", "_input_pct")  # what substep() changes
+
+    def save(self) -> dict:
+        """A copy of the state the sub-steps change, for `restore` (the simulator runs a tick again)."""
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k in self._STATE for v in (getattr(self, k),)}
+
+    def restore(self, state: dict) -> None:
+        for k, v in state.items():
+            setattr(self, k, v)
+
     def undo_turn(self, mask: np.ndarray, turn: np.ndarray) -> None:
         """A contact blocked these robots this sub-step: their wheels did not turn (stalled)."""
         m = mask[:, None]

@@ -138,7 +138,8 @@ class SimService:
                 return  # an answer to an old tick: the robot keeps its last command
             self.core.set_command(rid, cmd.u_mps, cmd.w_radps)
             self.answered[rid] = cmd.tick
-            self.cond.notify_all()
+            if self._answered(cmd.tick):  # the tick's loop wakes once, for the last answer
+                self.cond.notify_all()
 
     def _answered(self, tick: int) -> bool:
         """Every live robot has answered `tick` (or the loop is stopping)."""

@@ -25,11 +25,11 @@ def _collector():
             assert cond.wait_for(lambda: len(got) >= n, timeout=timeout_s), f"got {len(got)} of {n}"
         return got
 
-    return cb, wait, got
+    return cb, wait, got, cond
 
 
 def test_typed_put_subscribe_and_rejects(bus: Bus, zopts):
-    cb, wait, got = _collector()
+    cb, wait, got, _ = _collector()
     key = bus.keys.robot("r1", "cmd")
     bus.subscribe(bus.keys.all_robots("cmd"), Command, cb)
     with Bus(zopts, name="other") as other:
@@ -119,3 +119,55 @@ def test_redeclared_subscriptions_and_queryables_go_on_exactly_once(bus: Bus, zo
             assert cond.wait_for(lambda: 1000 in got, timeout=5.0)
         assert got.count(1000) == 1, f"a message came {got.count(1000)} times after the redeclaration"
         assert bus.get_one(bus.keys.map_snapshot + "x", MissionState, timeout_s=5.0).stamp_s == 1.0
+
+
+def test_polled_subscription_keeps_samples_for_drain_in_order_and_rejects(bus: Bus, zopts):
+    """`subscribe_polled` (the agents' read of the others' poses at each tick): every valid sample since the
+    last drain, oldest first; garbage counted; still one copy of each after `redeclare`. A callback
+    subscription on the same robot's key is the event the test waits on (both are fed by one dispatch)."""
+    polled = bus.subscribe_polled(bus.keys.all_robots("pose"), Pose)
+    cb, wait, got, cond = _collector()
+    key = bus.keys.robot("r1", "pose")
+    bus.subscribe(key, Pose, cb)
+
+    def pose(tick: int) -> Pose:
+        return Pose(robot="r1", tick=tick, stamp_s=0.1 * tick, x=0.01 * tick, y=0.0, phi=0.0)
+
+    with Bus(zopts, name="robot") as robot:
+        for i in range(100):  # until both declarations have reached the router
+            robot.put(key, pose(i))
+            if got:
+                break
+            time.sleep(0.05)
+        with cond:  # the last pose published has come (those before the declarations went nowhere)
+            assert cond.wait_for(lambda: any(m.tick == i for m, _ in got), timeout=5.0)
+        polled.drain()
+        robot.put_raw(key, b"\x00garbage")
+        robot.put_raw(key, Command(robot="r1", tick=1, u_mps=0.0, w_radps=0.0).encode())  # wrong kind
+        for t in range(1000, 1010):
+            robot.put(key, pose(t))
+        with cond:
+            assert cond.wait_for(lambda: any(m.tick == 1009 for m, _ in got), timeout=5.0)
+        drained = polled.drain()
+        assert [m.tick for m, _ in drained] == list(range(1000, 1010)), [m.tick for m, _ in drained]
+        assert {k for _, k in drained} == {key}
+        assert polled.drain() == []
+        assert bus.stats.rejected[bus.keys.all_robots("pose")] == 2, bus.stats.rejected
+        bus.redeclare()
+        deadline = time.monotonic() + 5.0
+        t = 2000
+        while time.monotonic() < deadline:  # the new declarations reach the router
+            robot.put(key, pose(t))
+            if any(m.tick >= 2000 for m, _ in got) and any(m.tick >= 2000 for m, _ in polled.drain()):
+                break
+            time.sleep(0.05)
+            t += 1
+        else:
+            raise AssertionError("nothing came to the polled subscription after the redeclaration")
+        with cond:  # the last pose put in the loop has come too
+            assert cond.wait_for(lambda: any(m.tick == t for m, _ in got), timeout=5.0)
+        polled.drain()
+        robot.put(key, pose(5000))
+        with cond:
+            assert cond.wait_for(lambda: any(m.tick == 5000 for m, _ in got), timeout=5.0)
+        assert [m.tick for m, _ in polled.drain()] == [5000]

@@ -116,3 +116,15 @@ def test_segment_checks_numpy_and_compiled_agree_and_are_exact(seed, density):
             assert _dense_sample_free(g, a, b)
     # grid-level path check
     assert g.path_free(np.array([[0.05, 0.05]])) == bool(g.is_free(0.05, 0.05))
+
+
+def test_cell_of_one_point_is_world_to_cell():
+    """The scalar fast path gives the same cells as the array one, cell edges and outside the grid included."""
+    g = OccupancyGrid.from_shapes((-0.37, 0.11, 2.63, 2.11), 0.05, [], 0.0)
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([rng.uniform(-1.0, 3.5, 2000), -0.37 + 0.05 * np.arange(-3, 64)])
+    ys = np.concatenate([rng.uniform(-1.0, 3.0, 2000), 0.11 + 0.05 * np.arange(-3, 64)])
+    rows, cols = g.world_to_cell(xs, ys)
+    got = [g.cell_of(x, y) for x, y in zip(xs, ys, strict=True)]
+    assert got == [(int(r), int(c)) for r, c in zip(rows, cols, strict=True)]
+    assert all(type(r) is int and type(c) is int for r, c in got)

@@ -87,6 +87,32 @@ def test_the_free_path_and_the_checked_path_give_the_same_bits():
     assert fast.pose.tobytes() == slow.pose.tobytes()
 
 
+def test_near_something_the_free_motion_is_kept_only_when_it_touches_nothing_and_gives_the_same_bits():
+    """Robots near each other or an obstacle: the tick's free motion is checked against every sub-step's
+    contacts at once and kept when it touches nothing; a tick with a contact is run again sub-step by
+    sub-step. Against the sub-step loop on every tick: the same telemetry, poses and contacts, bit for bit."""
+    sc = scenario(
+        [("a", (0.0, 0.0, 0.0), "thesis-robot-slippery"), ("b", (0.6, 0.02, math.pi), None),
+         ("c", (0.0, 0.25, 0.0), None)],
+        obstacles=[{"x": 0.3, "y": 0.52, "radius": 0.05}],
+    )
+    fast, slow = SimCore(sc, seed=4), SimCore(sc, seed=4)
+    slow._always_check = True
+    # a and b drive head on into each other; c drives past them, then turns into the post
+    cmds = {"a": (0.1, 0.0), "b": (0.1, 0.0), "c": (0.08, 0.0)}
+    out_fast, out_slow = run(fast, 30, cmds), run(slow, 30, cmds)
+    cmds["c"] = (0.08, 0.9)
+    out_fast += run(fast, 60, cmds)
+    out_slow += run(slow, 60, cmds)
+    assert out_fast == out_slow
+    assert fast.pose.tobytes() == slow.pose.tobytes()
+    assert fast.contacts() == slow.contacts()
+    kinds = {c.kind for c in fast.contacts()}
+    assert kinds == {"robot", "obstacle"}, fast.contacts()
+    assert fast.moves["near"] > 10 and fast.moves["checked"] >= 2, fast.moves
+    assert slow.moves == {"free": 0, "near": 0, "checked": 90}
+
+
 def test_adding_a_robot_does_not_change_another_robots_noise():
     base = [("a", (0.0, 0.0, 0.0), None)]
     obstacles = [{"x": 1.0, "y": 0.0, "radius": 0.1}, {"x": -1.0, "y": 0.0, "radius": 0.1}]
