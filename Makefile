@@ -1,5 +1,5 @@
 # `make run`: a whole simulated mission on the embedded defaults.  `make test`: everything CI runs.
-# Both bootstrap .venv (created, or refreshed when pyproject.toml changes).
+# Both bootstrap .venv (created, or refreshed when pyproject.toml, setup.py or a C extension changes).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test test-faults test-trials venv apt firmware lint bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py services/robot_agent/planning/_astar.c services/sim/_drive.c
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'

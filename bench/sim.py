@@ -157,39 +157,128 @@ height = 2.0
 kind = "navigate"
 time_limit_s = 300
 """
+CPU_SAMPLE_S = 0.05  # how often the services' CPU times are read (/proc)
+
+
+def lockstep_scenario_text(n_agents: int = 8) -> str:
+    """The bench's field with n robots in a column, each with its goal straight across."""
+    lines = [LOCKSTEP_SCENARIO]
+    for i in range(n_agents):
+        y = round(0.15 + 0.22 * i, 2)
+        lines.append(f"[[robots]]\nid = \"r{i + 1}\"\nstart = [0.15, {y}, 0.0]\ngoal = [2.6, {y}]\n")
+    return "\n".join(lines)
+
+
+class _CpuSampler:
+    """CPU seconds (user + system) of every process under this one, by service, read from /proc every
+    CPU_SAMPLE_S; `window(t0, t1)` gives each service's CPU spent between two monotonic times (the samples
+    nearest to them; a process that ended keeps its last reading)."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.samples: list[tuple[float, dict[int, float]]] = []
+        self.role: dict[int, str] = {}
+        self.stop = threading.Event()
+        self.tck = os.sysconf("SC_CLK_TCK")
+        self.thread = threading.Thread(target=self._loop, name="cpu-sampler", daemon=True)
+
+    def __enter__(self) -> _CpuSampler:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+
+    def _children(self, pid: int) -> list[int]:
+        out: list[int] = []
+        try:
+            for t in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{t}/children") as f:
+                    out += [int(x) for x in f.read().split()]
+        except OSError:
+            pass
+        return out
+
+    def _loop(self) -> None:
+        last: dict[int, float] = {}
+        while not self.stop.is_set():
+            stack = self._children(os.getpid())
+            while stack:
+                pid = stack.pop()
+                stack += self._children(pid)
+                try:
+                    with open(f"/proc/{pid}/stat") as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                    if pid not in self.role:
+                        with open(f"/proc/{pid}/cmdline") as f:
+                            argv = f.read().split("\0")
+                        self.role[pid] = argv[3] if len(argv) > 3 and argv[1:3] == ["-m", "services.cli"] else "other"
+                    last[pid] = (int(fields[11]) + int(fields[12])) / self.tck
+                except (OSError, IndexError, ValueError):
+                    pass
+            self.samples.append((time.monotonic(), dict(last)))
+            self.stop.wait(CPU_SAMPLE_S)
+
+    def window(self, t0: float, t1: float) -> dict[str, float]:
+        a = min(self.samples, key=lambda s: abs(s[0] - t0))[1]
+        b = min(self.samples, key=lambda s: abs(s[0] - t1))[1]
+        out: dict[str, float] = {}
+        for pid, cpu in b.items():
+            role = self.role.get(pid, "other")
+            out[role] = out.get(role, 0.0) + cpu - a.get(pid, 0.0)
+        return out
 
 
 def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
     """Real-time factor of a lockstep navigate mission: 8 agents as separate processes through a router.
 
     Measured from the first tick to the end as simulated seconds per wall second; the whole `swarm up` run
-    (process start-up included) is reported beside it."""
+    (process start-up included) is reported beside it, and the CPU each service spent per tick in that window
+    (summed over its processes: what a faster lockstep has to cut, on a machine of `cpus` cores).
+
+    Baseline, in the same run: the same scenario in one process (services/inproc.py: the same simulator core,
+    agent cores and mission, called in turn, no bus and no processes). Its real-time factor says what the
+    computing costs; the ratio, what the processes and the bus add. The mission's length is not the same
+    (timing decides how the robots yield to each other), which is why the factors are per simulated second."""
     import tempfile
     import tomllib
     from pathlib import Path
 
+    from services.inproc import run_mission
     from services.up import UpOptions
     from services.up import run as up_run
     from shared.bus import ZenohOptions
-    from shared.scenario import parse_scenario
 
-    doc = tomllib.loads(LOCKSTEP_SCENARIO)
-    doc["robots"] = [{"id": f"r{i + 1}", "start": [0.15, 0.15 + 0.22 * i, 0.0], "goal": [2.6, 0.15 + 0.22 * i]}
-                     for i in range(n_agents)]
     tmp = Path(tempfile.mkdtemp(prefix="bench-lockstep-"))
     path = tmp / "scenario.toml"
-    lines = [LOCKSTEP_SCENARIO]
-    for r in doc["robots"]:
-        lines.append(f"[[robots]]\nid = \"{r['id']}\"\nstart = {r['start']}\ngoal = {r['goal']}\n")
-    path.write_text("\n".join(lines))
+    path.write_text(lockstep_scenario_text(n_agents))
     scn = parse_scenario(tomllib.loads(path.read_text()), str(path))
-    summary = up_run(ZenohOptions(fleet="benchlockstep"), scn,
-                     UpOptions(scenario_path=str(path), viewer="none", run_dir=str(tmp / "run")))
+    with _CpuSampler() as cpu:
+        t_start = time.monotonic()
+        summary = up_run(ZenohOptions(fleet="benchlockstep"), scn,
+                         UpOptions(scenario_path=str(path), viewer="none", run_dir=str(tmp / "run")))
     sim_s = float(summary["sim_time_s"])
     wall = float(summary.get("mission_wall_s") or summary["wall_time_s"])
+    ticks = max(1, round(sim_s / scn.profile(scn.robots[0]).control_period_s))
+    # the window: wall_time_s runs from t_start to the services stopped, mission_wall_s from the first tick to
+    # the mission's end (before they are stopped); the stopping takes what is left
+    first_tick = t_start + float(summary["wall_time_s"]) - wall - float(summary.get("stop_wall_s") or 0.0)
+    spent = cpu.window(first_tick, first_tick + wall)
+    t0 = time.perf_counter()
+    inproc = run_mission(scn, seed=0)
+    inproc_wall = time.perf_counter() - t0
+    inproc_rtf = float(inproc.truth.stamp_s) / inproc_wall if inproc_wall > 0 else 0.0
+    rtf = sim_s / wall if wall > 0 else 0.0
     return {"agents": n_agents, "sim_time_s": sim_s, "mission_wall_s": round(wall, 3),
             "total_wall_s": summary["wall_time_s"], "completed": summary["completed"],
-            "real_time_factor": round(sim_s / wall, 2) if wall > 0 else 0.0}
+            "real_time_factor": round(rtf, 2),
+            "cpu_ms_per_tick": {k: round(1000.0 * v / ticks, 2) for k, v in sorted(spent.items())},
+            "cpu_ms_per_tick_total": round(1000.0 * sum(spent.values()) / ticks, 2),
+            "baseline_inproc_sim_time_s": round(float(inproc.truth.stamp_s), 1),
+            "baseline_inproc_real_time_factor": round(inproc_rtf, 2),
+            "ratio_vs_inproc": round(rtf / inproc_rtf, 3) if inproc_rtf > 0 else None}
 
 
 if __name__ == "__main__":

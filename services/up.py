@@ -203,6 +203,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
     completed = False
     failed = False  # a vital service died, or the run was interrupted
     first_tick = None
+    end_wall: float | None = None
     state = truth = mmap = None
     try:
         if options.connect:
@@ -257,6 +258,7 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
                 if any(c.vital for c in dead):
                     failed = True
                     break
+            end_wall = time.monotonic()  # the mission's end as seen here, before the services are stopped
             # the last map and state, after the final messages have arrived
             with scorer.cond:
                 scorer.cond.wait_for(lambda: scorer.map is not None or scorer.state is not None, timeout=1.0)
@@ -270,7 +272,10 @@ def run(options: ZenohOptions, scenario: Scenario, opts: UpOptions) -> dict:
     failed = failed or (stop.is_set() and not completed)
     summary = score(scenario, state, truth, mmap, wall_time_s=time.monotonic() - t0, completed=completed)
     summary["ran_to_end"] = not failed
-    summary["mission_wall_s"] = round(time.monotonic() - first_tick, 3) if first_tick is not None else None
+    # the first tick to the end of the mission (done, time limit or a failure), the services' stopping left out
+    summary["mission_wall_s"] = (round(end_wall - first_tick, 3) if first_tick is not None and end_wall is not None
+                                 else None)
+    summary["stop_wall_s"] = round(time.monotonic() - end_wall, 3) if end_wall is not None else None
     summary["run_dir"] = str(run_dir)
     if math.isnan(summary["wall_time_s"]):
         summary["wall_time_s"] = 0.0

@@ -341,6 +341,7 @@ class Bus:
             try:
                 callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
             except Exception:  # as for subscribers: never raise into zenoh
+                self.stats.callback_errors[key] += 1
                 log.exception("%s: liveliness handler for %s failed", self.name, key)
 
         return self._declare(lambda: self.session.liveliness().declare_subscriber(key, on_sample, history=history))

@@ -38,11 +38,12 @@ class CoordinatorService:
         self.last_map_s = -1e9
         self.last_redeclare = -1e9
         k = self.keys
+        # poses are read in batches (each housekeeping round, and before any other message is handled, so the
+        # mission sees everything in order): one coverage pass for many poses, no callback per pose. Declared
+        # first: every handler below reads it, and the liveliness history comes at once, on zenoh's thread
+        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose, capacity=POSE_RING)
         bus.watch(k.alive_robots, self._on_alive)
         bus.subscribe(k.all_robots("status"), Status, self._on_status)
-        # poses are read in batches (each housekeeping round, and before any other message is handled, so the
-        # mission sees everything in order): one coverage pass for many poses, no callback per pose
-        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose, capacity=POSE_RING)
         bus.subscribe(k.all_robots("detection"), Detection, self._on_detection)
         bus.subscribe(k.all_robots("track"), SweptTrack, self._on_track)
         bus.queryable(k.mission_state, self._state_query)

@@ -60,16 +60,17 @@ class AgentService:
         self.last_status_s = -1e9
         self.link = link or open_link(spec.link, bus, robot_id, self.profile)
         k = self.keys
+        # what the handlers use, before any subscription can call one
+        self.track = SweptRecorder(self.profile.detector_offset_m, recent_s=TRACK_RECENT_S)
+        self.coordinator_heard: float | None = None  # wall time of the coordinator's last message to us
+        self.last_redeclare = -1e9
+        self.redeclaring = threading.Event()
         bus.subscribe(k.robot(robot_id, "task"), Task, self._on_task)
         bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
         # the others' poses are read at each tick (and while the link is silent), not a callback per pose: with
         # 8 robots at 10 Hz a callback each was most of an agent's CPU in lockstep
         self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose)
         bus.subscribe(k.map_update, MapUpdate, self._on_map)
-        self.track = SweptRecorder(self.profile.detector_offset_m, recent_s=TRACK_RECENT_S)
-        self.coordinator_heard: float | None = None  # wall time of the coordinator's last message to us
-        self.last_redeclare = -1e9
-        self.redeclaring = threading.Event()
         bus.watch(k.alive("coordinator"), self._on_coordinator_token)
         bus.token(k.alive_robot(robot_id))
 

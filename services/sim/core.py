@@ -285,7 +285,7 @@ class SimCore:
         path at once (the same operations, in the same order, as `_move_checked`, so the same bits). Also
         returns the centres before and after each sub-step, (substeps + 1, n) each, for `_touches`."""
         p = self.params
-        turns = np.stack([self.drive.substep(j) for j in range(p.substeps)])  # (substeps, n, 2)
+        turns = self.drive.substeps(0, p.substeps)  # (substeps, n, 2)
         ds, dphi = body_move(turns, p, slip)
         half = 0.5 * dphi
         phis = np.cumsum(

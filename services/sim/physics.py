@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.sim import _drive
 from shared.kinematics import RobotProfile
 
 PERCENT = 100.0  # normalized units: speeds and PWM in percent of their full scale
@@ -247,6 +248,16 @@ class Drive:
             due = j % p.pid_every == 0
             self._pid_rows.append(None if due.all() else due[:, None])
             self._pid_any.append(bool(due.any()))
+        # the compiled sub-steps (services/sim/_drive.c) when every robot's PID is due on the same sub-steps and
+        # every dead time is the same: the same operations as the numpy code, so the same bits
+        self._compiled = self._same_delay and all(r is None for r in self._pid_rows)
+        self._pid_due = np.array(self._pid_any, dtype=np.uint8)
+        self._params = tuple(
+            np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float).reshape(n, -1)[:, 0], (n,)))
+            for v in (self._counts_per_rad, self._meas_scale, p.pid_kc, p.pid_ti_s, p.pid_td_s, p.pid_period_s,
+                      p.pwm_max, p.pwm_dead_zone, self._pwm_to_pct, cy0, cu_old, cu_new, *self._ca,
+                      p.battery_idle_current_a, p.motor_current_a)
+        )
 
     @property
     def counts(self) -> np.ndarray:
@@ -297,8 +308,32 @@ class Drive:
         pwm_frac = np.abs(self.pwm).sum(axis=1) / p.pwm_max
         self.current_a = p.battery_idle_current_a + p.motor_current_a * np.where(self.override, 0.0, pwm_frac)
 
+    def substeps(self, j0: int, j1: int) -> np.ndarray:
+        """Advance sub-steps j0 .. j1-1 of the tick; each wheel's turn (rad) on each, before slip: (j1-j0, n, 2)."""
+        if self._compiled and not self.override.any():
+            turns = np.empty((j1 - j0, self.n, 2))
+            state = (self.setpoint_pct, self.integral, self.error_prev, self.output_pct, self.pwm,
+                     self._input_pct, self.speed_pct, self.angle_rad, self.counts_at_pid, self.history,
+                     self.charge_used_ah, self.current_a)
+            for k, a in enumerate(state):  # the kernel works in place: arrays of its own, contiguous
+                if not (a.flags.c_contiguous and a.flags.writeable and a.flags.owndata):
+                    setattr(self, self._STATE_ARRAYS[k], np.array(a, order="C"))
+            state = tuple(getattr(self, name) for name in self._STATE_ARRAYS)
+            self.head = _drive.run(j0, j1, self.head, int(self.p.delay_substeps[0]), self._pid_due, state,
+                                   self._params, self.p.substep_s, turns)
+            return turns
+        return np.stack([self._substep_numpy(j) for j in range(j0, j1)])
+
+    _STATE_ARRAYS = ("setpoint_pct", "integral", "error_prev", "output_pct", "pwm", "_input_pct", "speed_pct",
+                     "angle_rad", "counts_at_pid", "history", "charge_used_ah", "current_a")
+
     def substep(self, j: int) -> np.ndarray:
         """Advance sub-step j of the tick; returns each wheel's turn (rad) this sub-step, before slip."""
+        return self.substeps(j, j + 1)[0]
+
+    def _substep_numpy(self, j: int) -> np.ndarray:
+        """Sub-step j in numpy: every case (overrides, robots with different dead times or PID periods), and
+        the reference the compiled one is tested against."""
         p = self.p
         if self._pid_any[j]:
             self._run_pid(self._pid_rows[j])

@@ -171,3 +171,37 @@ def test_polled_subscription_keeps_samples_for_drain_in_order_and_rejects(bus: B
         with cond:
             assert cond.wait_for(lambda: any(m.tick == 5000 for m, _ in got), timeout=5.0)
         assert [m.tick for m, _ in polled.drain()] == [5000]
+
+
+def test_a_coordinator_started_while_robots_are_alive_takes_their_tokens_from_the_history(bus: Bus, zopts, tmp_path):
+    """The liveliness history comes on zenoh's thread while the service is still being built: every handler
+    must find what it uses (a fault run in CI lost r1's token to an AttributeError, the pose ring declared after
+    the watch that reads it)."""
+    from services.coordinator.service import CoordinatorService
+    from services.coordinator.store import Store
+    from shared.scenario import load_scenario
+
+    states: list[MissionState] = []
+    cond = threading.Condition()
+
+    def on_state(msg: MissionState, key: str) -> None:
+        with cond:
+            states.append(msg)
+            cond.notify_all()
+
+    with Bus(zopts, name="robots") as robots:
+        for rid in ("r1", "r2", "r3"):
+            robots.token(robots.keys.alive_robot(rid))
+        bus.wait_alive(bus.keys.alive_robots, count=3, timeout_s=5.0)
+        with Bus(zopts, name="watcher") as watcher:
+            watcher.subscribe(watcher.keys.mission_state, MissionState, on_state)
+            store = Store(tmp_path / "mission.sqlite")
+            try:
+                svc = CoordinatorService(bus, load_scenario(None), store)
+                with cond:
+                    assert cond.wait_for(lambda: any(set(s.robots) >= {"r1", "r2", "r3"} for s in states),
+                                         timeout=5.0), states
+                assert not bus.stats.callback_errors, bus.stats.callback_errors
+                assert all(svc.mission.robots[r].alive for r in ("r1", "r2", "r3"))
+            finally:
+                store.close()

@@ -285,3 +285,43 @@ def test_profiles_that_do_not_fit_the_substep_are_refused():
         DriveParams.from_profiles([dataclasses.replace(PROFILE, pid_period_s=0.015)])
     with pytest.raises(ValueError, match="same control_period_s"):
         DriveParams.from_profiles([PROFILE, dataclasses.replace(PROFILE, sim_substeps=20, pid_period_s=0.01)])
+
+
+def test_the_compiled_sub_steps_give_the_numpy_bits():
+    """services/sim/_drive.c against Drive._substep_numpy: three robots (one slippery, one with a wide dead
+    zone), set-points stepping, reversing and beyond the top speed, 40 ticks in one call each and 40 a sub-step
+    at a time with robot 1 stalled for 8 of them (its PID saturates and stops integrating): every state array
+    the same, bit for bit, and the same turns."""
+    profiles = [PROFILE, dataclasses.replace(PROFILE, wheel_slip=0.05), dataclasses.replace(PROFILE, pwm_dead_zone=60)]
+    fast, ref = Drive(DriveParams.from_profiles(profiles)), Drive(DriveParams.from_profiles(profiles))
+    assert fast._compiled
+    ref._compiled = False
+    rng = np.random.default_rng(7)
+    lim = PROFILE.max_wheel_speed_radps
+    n_sub = PROFILE.sim_substeps
+    saturated, dead = False, False
+    stall = np.array([False, True, False])
+    for tick in range(80):
+        if tick % 6 == 0:
+            left, right = rng.uniform(-1.3 * lim, 1.3 * lim, 3), rng.uniform(-1.3 * lim, 1.3 * lim, 3)
+            if tick % 18 == 0:
+                left[:] = right[:] = 0.0
+            if tick == 42:
+                left[1] = right[1] = lim
+            for d in (fast, ref):
+                d.set_wheel_setpoints(left, right)
+        if tick < 40:
+            a, b = fast.substeps(0, n_sub), ref.substeps(0, n_sub)
+            assert a.tobytes() == b.tobytes(), tick
+        else:
+            for j in range(n_sub):
+                a, b = fast.substep(j), ref.substep(j)
+                assert a.tobytes() == b.tobytes(), (tick, j)
+                if 44 <= tick < 52:  # robot 1 against a wall: its wheels do not turn
+                    fast.undo_turn(stall, a)
+                    ref.undo_turn(stall, b)
+        for name in Drive._STATE_ARRAYS + ("head",):
+            assert np.asarray(getattr(fast, name)).tobytes() == np.asarray(getattr(ref, name)).tobytes(), (tick, name)
+        saturated = saturated or bool((np.abs(fast.output_pct) > 99.0).any())  # held below 100 by anti-windup
+        dead = dead or bool(((fast.pwm == 0) & (fast.output_pct != 0)).any())
+    assert saturated and dead
