@@ -134,16 +134,9 @@ class Polled(Generic[M]):
                 return out
             if sample is None:
                 return out
-            if sample.kind != zenoh.SampleKind.PUT:
-                continue
-            k = str(sample.key_expr)
-            try:
-                msg = self.cls.decode(sample.payload.to_bytes())
-            except MessageError as e:
-                self.bus._reject(self.key, e, where=k)
-                continue
-            self.bus.stats.received[self.key] += 1
-            out.append((msg, k))
+            got = self.bus._accept(self.key, self.cls, sample)
+            if got is not None:
+                out.append(got)
 
 
 class Bus:
@@ -210,15 +203,10 @@ class Bus:
         """Call `callback(msg, key)` for each valid `cls` message on `key`; invalid ones are counted, logged."""
 
         def on_sample(sample: zenoh.Sample) -> None:
-            k = str(sample.key_expr)
-            if sample.kind != zenoh.SampleKind.PUT:
+            got = self._accept(key, cls, sample)
+            if got is None:
                 return
-            try:
-                msg = cls.decode(sample.payload.to_bytes())
-            except MessageError as e:
-                self._reject(key, e, where=k)
-                return
-            self.stats.received[key] += 1
+            msg, k = got
             try:
                 callback(msg, k)
             except Exception:  # a handler bug must not kill zenoh's thread: log it and count it
@@ -267,6 +255,20 @@ class Bus:
             self._declare(make)
         self.stats.redeclared += len(old)
         return len(old)
+
+    def _accept(self, key: str, cls: type[M], sample: zenoh.Sample) -> tuple[M, str] | None:
+        """A PUT sample on subscription `key` decoded as `cls`, with the key it came on; None for a DELETE or
+        a payload that does not validate (counted and logged)."""
+        if sample.kind != zenoh.SampleKind.PUT:
+            return None
+        k = str(sample.key_expr)
+        try:
+            msg = cls.decode(sample.payload.to_bytes())
+        except MessageError as e:
+            self._reject(key, e, where=k)
+            return None
+        self.stats.received[key] += 1
+        return msg, k
 
     def _reject(self, key: str, err: Exception, *, where: str | None = None) -> None:
         """Count a payload refused on subscription `key` (received on `where`) and log it, at most every 5 s."""

@@ -22,6 +22,8 @@ from services.sim.world import World, points_to_chords
 from shared.messages import RobotTruth, SimTruth, SimWorld, Telemetry
 from shared.scenario import Scenario
 
+DEEPER_M = 1e-5  # a contact blocks a sub-step only if it cuts deeper than this (so a body placed overlapping can part)
+
 # a command beyond this many times the robot's top speed is garbage: refused, not clamped
 ABSURD_FACTOR = 10.0
 _UNIT_OPEN = (1e-16, 1.0 - 1e-16)  # keeps inverse-CDF normals finite
@@ -311,7 +313,7 @@ class SimCore:
             k = xs.shape[0]
             gap = self.world_model.clearance(xs[:, rows].ravel(), ys[:, rows].ravel(), np.tile(radius[rows], k))
             gap = gap.reshape(k, len(rows), -1)[:, :, cols]
-            if ((gap[1:] < 0.0) & (gap[1:] < gap[:-1] - 1e-5)).any():
+            if ((gap[1:] < 0.0) & (gap[1:] < gap[:-1] - DEEPER_M)).any():
                 return True
         if near_robots is not None:
             px, py = xs[:, near_robots], ys[:, near_robots]
@@ -319,7 +321,7 @@ class SimCore:
             r = radius[near_robots]
             limit = r[:, None] + r[None, :]
             np.fill_diagonal(limit, -1.0)
-            if ((dist[1:] < limit) & (dist[1:] < dist[:-1] - 1e-5)).any():
+            if ((dist[1:] < limit) & (dist[1:] < dist[:-1] - DEEPER_M)).any():
                 return True
         return False
 
@@ -346,7 +348,7 @@ class SimCore:
                     # only a move that cuts deeper is blocked: a body placed overlapping can still back out
                     old_gap = self.world_model.clearance(x[rows], y[rows], radius[rows])[:, cols]
                     # (a turn on the spot moves the centre by slip-sized noise only: not "deeper")
-                    hit &= gap < old_gap - 1e-5
+                    hit &= gap < old_gap - DEEPER_M
                 if hit.any():
                     blocked = np.zeros(n, dtype=bool)
                     blocked[rows] = hit.any(axis=1)
@@ -418,7 +420,7 @@ class SimCore:
             cy = np.where(sub_blocked, sy, sny)
             dist = np.hypot(cx[:, None] - cx[None, :], cy[:, None] - cy[None, :])
             # overlapping and closer than before (robots placed overlapping can still part)
-            touching = (dist < limit) & (dist < before - 1e-5) & ~(sub_blocked[:, None] & sub_blocked[None, :])
+            touching = (dist < limit) & (dist < before - DEEPER_M) & ~(sub_blocked[:, None] & sub_blocked[None, :])
             if not touching.any():
                 break
             for a, b in zip(*np.nonzero(np.triu(touching, 1)), strict=True):

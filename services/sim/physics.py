@@ -311,19 +311,19 @@ class Drive:
     def substeps(self, j0: int, j1: int) -> np.ndarray:
         """Advance sub-steps j0 .. j1-1 of the tick; each wheel's turn (rad) on each, before slip: (j1-j0, n, 2)."""
         if self._compiled and not self.override.any():
-            turns = np.empty((j1 - j0, self.n, 2))
-            state = (self.setpoint_pct, self.integral, self.error_prev, self.output_pct, self.pwm,
-                     self._input_pct, self.speed_pct, self.angle_rad, self.counts_at_pid, self.history,
-                     self.charge_used_ah, self.current_a)
-            for k, a in enumerate(state):  # the kernel works in place: arrays of its own, contiguous
+            for name in self._STATE_ARRAYS:  # the kernel works in place: arrays of their own, contiguous
+                a = getattr(self, name)
                 if not (a.flags.c_contiguous and a.flags.writeable and a.flags.owndata):
-                    setattr(self, self._STATE_ARRAYS[k], np.array(a, order="C"))
-            state = tuple(getattr(self, name) for name in self._STATE_ARRAYS)
-            self.head = _drive.run(j0, j1, self.head, int(self.p.delay_substeps[0]), self._pid_due, state,
-                                   self._params, self.p.substep_s, turns)
+                    setattr(self, name, np.array(a, order="C"))
+            turns = np.empty((j1 - j0, self.n, 2))
+            self.head = _drive.run(j0, j1, self.head, int(self.p.delay_substeps[0]), self._pid_due,
+                                   tuple(getattr(self, name) for name in self._STATE_ARRAYS), self._params,
+                                   self.p.substep_s, turns)
             return turns
         return np.stack([self._substep_numpy(j) for j in range(j0, j1)])
 
+    # the state the sub-steps read and change, in the kernel's order (services/sim/_drive.c); with `head`, what
+    # save() keeps
     _STATE_ARRAYS = ("setpoint_pct", "integral", "error_prev", "output_pct", "pwm", "_input_pct", "speed_pct",
                      "angle_rad", "counts_at_pid", "history", "charge_used_ah", "current_a")
 
@@ -362,12 +362,9 @@ class Drive:
         self.charge_used_ah = self.charge_used_ah + self.current_a * (p.substep_s / 3600.0)
         return turn
 
-    _STATE = ("integral", "error_prev", "output_pct", "pwm", "speed_pct", "angle_rad", "counts_at_pid",
-              "charge_used_ah", "current_a", "history", "head", "_input_pct")  # what substep() changes
-
     def save(self) -> dict:
         """A copy of the state the sub-steps change, for `restore` (the simulator runs a tick again)."""
-        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k in self._STATE for v in (getattr(self, k),)}
+        return {"head": self.head, **{k: getattr(self, k).copy() for k in self._STATE_ARRAYS}}
 
     def restore(self, state: dict) -> None:
         for k, v in state.items():
