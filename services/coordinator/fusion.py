@@ -14,7 +14,9 @@ come from Detection messages (`add_detection`, reliable, idempotent on (robot, s
 Candidate lifecycle: cells above candidate_p cluster (scipy.ndimage.label) into a candidate at the weighted
 centroid; a candidate seen by one look needs a second look; it is confirmed when two looks hit it and its
 probability is at least confirm_p, rejected when its probability falls below reject_p (a second look that saw
-nothing), and a rejected one that is hit again is a candidate again. Confirmed is final. A look is a pass of a
+nothing), and a rejected one that is hit again is a candidate again. Confirmed is final. A hit where the map
+holds no candidate (the misses of the passes over it before outweigh it) is recorded as rejected at once, so the
+robot that reported it knows the fleet weighed it. A look is a pass of a
 detector over the candidate, and each detection is one: an agent reports metal once per pass (it stops at the
 first reading and backs off, reporting nothing while it does), so a robot's pass again over a mine it has just
 found (services/robot_agent/agent.py, `_start_own_look`) is a look as another robot's would be.
@@ -293,7 +295,11 @@ class MineMap:
             for robot, x, y, heading in self._pending:
                 cand = self._nearest(x, y, match + self.detector.radius_m)
                 if cand is None:
-                    continue
+                    # a hit the map does not hold a mine for (the misses of the passes over it before outweigh
+                    # it): a record of it, rejected, so its finder lifts the keep-out it set itself when it
+                    # reported it (else a false alarm could box it in for good); hit again, a candidate again
+                    cand = Candidate(self._next_id(), x, y, 0.0, status="rejected")
+                    self.candidates.append(cand)
                 cand.hits += 1
                 cand.looks.append((robot, heading))
             self._pending = []

@@ -73,6 +73,10 @@ MAX_ENCODER_GAP_TICKS = 600  # a longer gap (a firmware reset may restart its co
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
 WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
 UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
+# a robot's own metal report is the fleet map's candidate within this (the coordinator counts a hit on the candidate
+# within its match radius, two footprint radii, and one more): the keep-out moves to where the map puts the mine
+OWN_REPORT_MERGE_M = 0.05
+VERDICT_WAIT_S = 5.0  # after a look from a box, how long the robot stands waiting for the map's verdict on it
 
 
 def _densify(pts: np.ndarray, step_m: float) -> np.ndarray:
@@ -227,7 +231,15 @@ class AgentCore:
         self.stopped_by_robot = False  # the safety filter's last stop was for a robot, not an obstacle or keep-out
         self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
-        self.mines: list[tuple[float, float]] = []
+        self.mines: list[tuple[float, float]] = []  # the keep-outs: the map's live mines and own reports
+        self.own_reports: list[tuple[float, float]] = []  # own metal reports the fleet's map does not show yet
+        self.unacked: list[tuple[float, float]] = []  # own metal reports the coordinator has not acknowledged
+        self.confirmed: list[tuple[float, float]] = []  # the map's confirmed mines
+        self.box_looks: list[tuple[float, float]] = []  # candidates looked at again because they boxed it in
+        self.no_way_out = False  # the last plan found the body in a blocked cell with no way out
+        # the candidate a look from a box was at, while the robot waits for the map's verdict on it, and until
+        # when (set when the look is over; None while it lasts)
+        self.verdict: tuple[float, float, float | None] | None = None
         # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
         self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
         self.retrace_floor: float | None = None  # on a way out (_retrace): the least contact distance it has
@@ -342,13 +354,51 @@ class AgentCore:
     def on_map_mines(self, records) -> None:
         """The fleet's mine map (MineRecord-like: x, y, status): keep out of every candidate and confirmed
         mine; lift the keep-outs of rejected ones, unless a live candidate lies there too (a rejected
-        duplicate must not uncover the real mine beside it). Rejections first, so nothing live is lifted."""
+        duplicate must not uncover the real mine beside it). Rejections first, so nothing live is lifted.
+        An own report the map shows (a live record within OWN_REPORT_MERGE_M) is that record from now on: the
+        keep-out moves to the fused position, so the several reports of one mine (a pass again, a turn over
+        it) do not stay as keep-outs of their own beside it and box the robot in. A rejection does not lift an
+        own report the coordinator has not acknowledged yet (metal seen there again, not fused yet)."""
         live = [(r.x, r.y) for r in records if r.status != "rejected"]
+        self.confirmed = [(r.x, r.y) for r in records if r.status == "confirmed"]
         for r in records:
-            if r.status == "rejected" and all(math.hypot(r.x - x, r.y - y) > 0.03 for x, y in live):
-                self.on_rejected_mine(r.x, r.y)
+            if r.status != "rejected" or any(math.hypot(r.x - x, r.y - y) <= 0.03 for x, y in live):
+                continue
+            if any(math.hypot(r.x - x, r.y - y) <= 0.03 for x, y in self.unacked):
+                continue  # metal seen there again, not fused yet: the map's rejection is older than that
+            self.on_rejected_mine(r.x, r.y)
+            self.own_reports = [q for q in self.own_reports if math.hypot(r.x - q[0], r.y - q[1]) > 0.03]
+        self._absorb_own_reports(live)
         for x, y in live:
             self.on_known_mine(x, y)
+
+    def on_report_acked(self, x: float, y: float) -> None:
+        """The coordinator has fused the own metal report made at (x, y): the maps from now on have weighed it."""
+        self.unacked = [q for q in self.unacked if q != (x, y)]
+
+    def _absorb_own_reports(self, live: list[tuple[float, float]]) -> None:
+        """Own reports the map now shows are its records: drop each one's keep-out (the record's own is added
+        by the caller; a look's lifted keep-out becomes the record's, restored when the look ends)."""
+        stale = []
+        for p in list(self.own_reports):
+            d = [math.hypot(p[0] - x, p[1] - y) for x, y in live]
+            if not d or min(d) > OWN_REPORT_MERGE_M:
+                continue
+            self.own_reports.remove(p)
+            if min(d) <= 1e-6:
+                continue
+            rec = live[int(np.argmin(d))]
+            if self.lifted is not None and math.hypot(p[0] - self.lifted[0], p[1] - self.lifted[1]) < 0.03:
+                self.lifted = rec
+            elif p in self.mines:
+                stale.append(p)
+        if not stale:
+            return
+        self.mines = [m for m in self.mines if m not in stale]
+        self._rebuild_grid_without(stale, self.profile.keepout_radius_m)
+        for mx, my in self.mines:  # the rebuild lifts every keep-out within 3 cm of a stale one: put those back
+            if any(math.hypot(mx - x, my - y) <= 0.03 for x, y in stale):
+                self.grid.add_disc(mx, my, self.profile.keepout_radius_m)
 
     def on_rejected_mine(self, x: float, y: float) -> None:
         """The fleet's second look found nothing there: lift that keep-out (the grid is rebuilt without it)."""
@@ -504,18 +554,22 @@ class AgentCore:
         sweep."""
         if self.task is None or self.task.kind != "sweep" or not self.profile.own_look:
             return False
-        hx, hy = self.odom.h
-        still = np.array([[hx, hy], [hx, hy]])
-        past = 0.35  # rad each side of the detection: 2.5 cm of h's arc, the footprint's radius
-        legs = [Leg("scan", (hx, hy), path=still, own_look=True,
-                    end_heading=f.heading - f.turn * past * (1 if k % 2 == 0 else -1), dwell_ticks=self.scan_dwell)
-                for k in range(sweeps)]
         f.passes = self.profile.own_look_passes
         self.found = f
         self.confirm_target = (f.x, f.y)
-        self.legs.extendleft(reversed(legs))
+        self.legs.extendleft(reversed(self._turn_legs(f.heading, f.turn, sweeps)))
         events.append(f"turning over the mine at ({f.x:.3f}, {f.y:.3f}) again")
         return True
+
+    def _turn_legs(self, heading: float, turn: float, sweeps: int) -> list[Leg]:
+        """Turns on the spot to 0.35 rad (2.5 cm of h's arc, the footprint's radius) each side of `heading`,
+        first against `turn`, then with it, `sweeps` turns in all: the legs of a look turning on the spot."""
+        hx, hy = self.odom.h
+        still = np.array([[hx, hy], [hx, hy]])
+        past = 0.35
+        return [Leg("scan", (hx, hy), path=still, own_look=True,
+                    end_heading=heading - turn * past * (1 if k % 2 == 0 else -1), dwell_ticks=self.scan_dwell)
+                for k in range(sweeps)]
 
     def _back_off_again(self) -> None:
         """A pass over the mine being looked at ended without metal: back off (the body stands within its
@@ -630,6 +684,7 @@ class AgentCore:
         """Where to plan to `goal` from: (start, None) with the centre in free space (or a few millimetres off
         it), else (end of the way out, the way out's points) from _way_out; None if there is no way out."""
         o = self.odom
+        self.no_way_out = False
         start = self._nearest_free(o.x, o.y)
         if start is not None:
             return start, None
@@ -651,7 +706,49 @@ class AgentCore:
             events.append(f"boxed in: {how} ({len(back) - 1} hops)")
             return back
         events.append("the robot is in a blocked cell with no way out to free ground its goal is reachable from")
+        self.no_way_out = True
         return None
+
+    def _look_at_what_boxes_in(self, events: list[str]) -> bool:
+        """No way out: if an open candidate (not confirmed) lies where the detector's footprint passes when the
+        body turns on the spot, turn over it again, twice, once per candidate. The body moves nowhere, so the
+        look is safe whatever is near; a false alarm's keep-out is lifted when the fleet's map rejects it on
+        the look's readings (else it would box the robot in for good), and a mine seen again is confirmed."""
+        o, p = self.odom, self.profile
+        best = None
+        for mx, my in self.mines:
+            if any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.confirmed + self.box_looks):
+                continue
+            off = abs(math.hypot(mx - o.x, my - o.y) - p.detector_offset_m)
+            if off <= 0.8 * p.detector_radius_m and (best is None or off < best[0]):
+                best = (off, mx, my)
+        if best is None:
+            return False
+        _, mx, my = best
+        self.box_looks.append((mx, my))
+        bearing = math.atan2(my - o.y, mx - o.x)
+        side = math.copysign(1.0, math.remainder(bearing - o.phi, math.tau) or 1.0)
+        # no Found and no lifted keep-out: nothing is to be passed again, and the body stays where it stands
+        self.legs.extendleft(reversed(self._turn_legs(bearing, side, 3)))
+        self.verdict = (mx, my, None)
+        events.append(f"boxed in beside the candidate at ({mx:.3f}, {my:.3f}): turning over it again")
+        return True
+
+    def _awaiting_verdict(self) -> bool:
+        """A look from a box is over: stand still until the map rejects or confirms the candidate (its keep-out
+        lifted, or it confirmed), for VERDICT_WAIT_S at most, before the leg is planned again."""
+        if self.verdict is None:
+            return False
+        mx, my, until = self.verdict
+        kept = any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.mines)
+        decided = not kept or any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.confirmed)
+        if until is None:
+            until = self.stamp_s + VERDICT_WAIT_S
+            self.verdict = (mx, my, until)
+        if decided or self.stamp_s >= until:
+            self.verdict = None
+            return False
+        return True
 
     def _components(self, xs, ys) -> np.ndarray:
         """The connected free space of the planning grid each point lies in (0: blocked or off the grid)."""
@@ -1177,6 +1274,8 @@ class AgentCore:
         detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
         self.on_known_mine(mx, my)
+        self.own_reports.append((mx, my))
+        self.unacked.append((mx, my))
         self.backoff = (mx, my)
         self.backoff_ticks = 0
         if not (self.legs and self.legs[0].own_look):
@@ -1433,6 +1532,12 @@ class AgentCore:
         return u, w
 
     def _drop_leg(self, events: list[str]) -> None:
+        if self.no_way_out and self.legs and not self.legs[0].own_look:
+            leg = self.legs[0]
+            if self._look_at_what_boxes_in(events):
+                self.no_way_out = False
+                leg.track = None  # planned again after the look, from where it stands then
+                return
         if self.legs and self.legs[0].own_look:  # the second look cannot be taken: left to the fleet
             events.append("the second look cannot be taken: left to the fleet")
             self._end_own_look(events)
@@ -1471,6 +1576,8 @@ class AgentCore:
                 self._maybe_finish(events)
                 return 0.0, 0.0, 0.0, 0.0, 0.0, started
             leg = self.legs[0]
+            if leg.track is None and not leg.own_look and self._awaiting_verdict():
+                return 0.0, 0.0, 0.0, 0.0, 0.0, started
             if leg.track is None:
                 hx, hy = self.odom.h
                 if leg.kind == "transit" and math.hypot(leg.target[0] - hx, leg.target[1] - hy) < 0.01:

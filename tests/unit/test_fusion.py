@@ -121,6 +121,25 @@ def test_false_alarms_rejected_by_second_look():
     assert outcomes.count("confirmed") / len(outcomes) <= 0.05
 
 
+def test_a_hit_the_misses_outweigh_is_a_rejected_record_and_a_new_hit_reopens_it():
+    """Ground swept twice before, then one hit: the map holds no candidate there (the misses outweigh one hit),
+    but the hit is recorded, rejected, so the robot that reported it (and keeps out of it until the map has
+    weighed it) knows it may lift its keep-out. Hit again there, it is a candidate again."""
+    m = new_map()
+    for _ in range(3):  # three passes over the point, no metal (every reading a miss)
+        for k in range(60):
+            m.add_miss(0.4 + k * DET.step_m * 0.5, 0.5, DET.step_m * 0.5)
+    m.add_detection("r1", 0, "metal", 0.55, 0.5, heading_rad=0.0)
+    recs = m.mine_records()
+    assert [(r.status, r.hits) for r in recs] == [("rejected", 1)], recs
+    assert (recs[0].x, recs[0].y) == (0.55, 0.5) and recs[0].probability < m.params.candidate_p
+    assert not m.needs_look()
+    for seq in (1, 2, 3):
+        m.add_detection("r2", seq, "metal", 0.55 + 0.004 * seq, 0.5, heading_rad=math.pi / 2)
+    recs = m.mine_records()
+    assert len(recs) == 1 and recs[0].status != "rejected" and recs[0].hits == 4, recs
+
+
 def test_two_robots_hitting_confirm_and_serialisation_round_trip():
     m = new_map()
     m.add_detection("r1", 1, "metal", 0.50, 0.50, heading_rad=0.0)
