@@ -85,8 +85,6 @@ def run_mission(scenario: Scenario, *, seed: int = 0, db: str | Path | None = No
                                 y=d.y, size_m=d.size_m, sigma_m=d.sigma_m)
                 seqs[tel.robot] += 1
                 mission.on_detection(det)
-                if d.kind == "metal":
-                    a.on_report_acked(d.x, d.y)
             events += [f"{tel.robot}: {e}" for e in res.events]
             mission.on_status(a.status())
         mission.drain()

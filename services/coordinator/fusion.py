@@ -296,8 +296,8 @@ class MineMap:
                 cand = self._nearest(x, y, match + self.detector.radius_m)
                 if cand is None:
                     # a hit the map does not hold a mine for (the misses of the passes over it before outweigh
-                    # it): a record of it, rejected, so its finder lifts the keep-out it set itself when it
-                    # reported it (else a false alarm could box it in for good); hit again, a candidate again
+                    # it): a record of it, rejected, so its finder knows the fleet weighed it (a robot boxed in
+                    # by its own keep-out there lifts it after a look again, agent.py); hit again, a candidate
                     cand = Candidate(self._next_id(), x, y, 0.0, status="rejected")
                     self.candidates.append(cand)
                 cand.hits += 1

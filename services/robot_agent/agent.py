@@ -232,14 +232,14 @@ class AgentCore:
         self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
         self.mines: list[tuple[float, float]] = []  # the keep-outs: the map's live mines and own reports
-        self.own_reports: list[tuple[float, float]] = []  # own metal reports the fleet's map does not show yet
-        self.unacked: list[tuple[float, float]] = []  # own metal reports the coordinator has not acknowledged
+        self.own_reports: list[tuple[float, float]] = []  # own metal reports no live record of the map stands for
         self.confirmed: list[tuple[float, float]] = []  # the map's confirmed mines
+        self.rejected: list[tuple[float, float]] = []  # and its rejected ones
         self.box_looks: list[tuple[float, float]] = []  # candidates looked at again because they boxed it in
         self.no_way_out = False  # the last plan found the body in a blocked cell with no way out
-        # the candidate a look from a box was at, while the robot waits for the map's verdict on it, and until
-        # when (set when the look is over; None while it lasts)
-        self.verdict: tuple[float, float, float | None] | None = None
+        # the candidate a look from a box was at, while the robot waits for the map's verdict on it: (x, y, until
+        # when (set when the look is over; None while it lasts), own reports when the look began)
+        self.verdict: tuple[float, float, float | None, int] | None = None
         # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
         self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
         self.retrace_floor: float | None = None  # on a way out (_retrace): the least contact distance it has
@@ -357,24 +357,23 @@ class AgentCore:
         duplicate must not uncover the real mine beside it). Rejections first, so nothing live is lifted.
         An own report the map shows (a live record within OWN_REPORT_MERGE_M) is that record from now on: the
         keep-out moves to the fused position, so the several reports of one mine (a pass again, a turn over
-        it) do not stay as keep-outs of their own beside it and box the robot in. A rejection does not lift an
-        own report the coordinator has not acknowledged yet (metal seen there again, not fused yet)."""
+        it) do not stay as keep-outs of their own beside it and box the robot in. A rejection never lifts an
+        own report no live record has stood for: metal seen there again and not fused yet (the rejection is
+        older), or a hit the map holds no mine for (the misses of the passes before outweigh it; Bayes gives a
+        mine there a few per cent): the robot that sensed it keeps out, unless it boxes it in and a look again
+        from where it stands sees nothing (`_look_at_what_boxes_in`)."""
         live = [(r.x, r.y) for r in records if r.status != "rejected"]
         self.confirmed = [(r.x, r.y) for r in records if r.status == "confirmed"]
-        for r in records:
-            if r.status != "rejected" or any(math.hypot(r.x - x, r.y - y) <= 0.03 for x, y in live):
+        self.rejected = [(r.x, r.y) for r in records if r.status == "rejected"]
+        for x, y in self.rejected:
+            if any(math.hypot(x - lx, y - ly) <= 0.03 for lx, ly in live):
                 continue
-            if any(math.hypot(r.x - x, r.y - y) <= 0.03 for x, y in self.unacked):
-                continue  # metal seen there again, not fused yet: the map's rejection is older than that
-            self.on_rejected_mine(r.x, r.y)
-            self.own_reports = [q for q in self.own_reports if math.hypot(r.x - q[0], r.y - q[1]) > 0.03]
+            if any(math.hypot(x - q[0], y - q[1]) <= 0.03 for q in self.own_reports):
+                continue
+            self.on_rejected_mine(x, y)
         self._absorb_own_reports(live)
         for x, y in live:
             self.on_known_mine(x, y)
-
-    def on_report_acked(self, x: float, y: float) -> None:
-        """The coordinator has fused the own metal report made at (x, y): the maps from now on have weighed it."""
-        self.unacked = [q for q in self.unacked if q != (x, y)]
 
     def _absorb_own_reports(self, live: list[tuple[float, float]]) -> None:
         """Own reports the map now shows are its records: drop each one's keep-out (the record's own is added
@@ -711,7 +710,7 @@ class AgentCore:
 
     def _look_at_what_boxes_in(self, events: list[str]) -> bool:
         """No way out: if an open candidate (not confirmed) lies where the detector's footprint passes when the
-        body turns on the spot, turn over it again, twice, once per candidate. The body moves nowhere, so the
+        body turns on the spot, turn over it again (three turns), once per candidate. The body moves nowhere, so the
         look is safe whatever is near; a false alarm's keep-out is lifted when the fleet's map rejects it on
         the look's readings (else it would box the robot in for good), and a mine seen again is confirmed."""
         o, p = self.odom, self.profile
@@ -730,21 +729,27 @@ class AgentCore:
         side = math.copysign(1.0, math.remainder(bearing - o.phi, math.tau) or 1.0)
         # no Found and no lifted keep-out: nothing is to be passed again, and the body stays where it stands
         self.legs.extendleft(reversed(self._turn_legs(bearing, side, 3)))
-        self.verdict = (mx, my, None)
+        self.verdict = (mx, my, None, len(self.own_reports))
         events.append(f"boxed in beside the candidate at ({mx:.3f}, {my:.3f}): turning over it again")
         return True
 
     def _awaiting_verdict(self) -> bool:
         """A look from a box is over: stand still until the map rejects or confirms the candidate (its keep-out
-        lifted, or it confirmed), for VERDICT_WAIT_S at most, before the leg is planned again."""
+        lifted, or it confirmed), for VERDICT_WAIT_S at most, before the leg is planned again. An own report the
+        map holds rejected is lifted now if the look saw no metal near it."""
         if self.verdict is None:
             return False
-        mx, my, until = self.verdict
+        mx, my, until, n_reports = self.verdict
+        near = [q for q in self.own_reports if math.hypot(mx - q[0], my - q[1]) <= 0.03]
+        seen = any(math.hypot(mx - q[0], my - q[1]) <= OWN_REPORT_MERGE_M for q in self.own_reports[n_reports:])
+        if near and not seen and any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.rejected):
+            self.own_reports = [q for q in self.own_reports if q not in near]
+            self.on_rejected_mine(mx, my)
         kept = any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.mines)
         decided = not kept or any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.confirmed)
         if until is None:
             until = self.stamp_s + VERDICT_WAIT_S
-            self.verdict = (mx, my, until)
+            self.verdict = (mx, my, until, n_reports)
         if decided or self.stamp_s >= until:
             self.verdict = None
             return False
@@ -1275,7 +1280,6 @@ class AgentCore:
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
         self.on_known_mine(mx, my)
         self.own_reports.append((mx, my))
-        self.unacked.append((mx, my))
         self.backoff = (mx, my)
         self.backoff_ticks = 0
         if not (self.legs and self.legs[0].own_look):

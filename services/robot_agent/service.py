@@ -65,7 +65,6 @@ class AgentService:
         self.coordinator_heard: float | None = None  # wall time of the coordinator's last message to us
         self.last_redeclare = -1e9
         self.redeclaring = threading.Event()
-        self.metal_sent: dict[int, tuple[float, float]] = {}  # seq -> where, of the metal reports not yet acked
         bus.subscribe(k.robot(robot_id, "task"), Task, self._on_task)
         bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
         # the others' poses are read at each tick (and while the link is silent), not a callback per pose: with
@@ -139,10 +138,6 @@ class AgentService:
             self.bus.stats.rejected[key] += 1
             return
         self.outbox.ack(ack.seq)
-        xy = self.metal_sent.pop(ack.seq, None)
-        if xy is not None:
-            with self.lock:
-                self.core.on_report_acked(*xy)
         self._heard_coordinator()
 
     def _read_poses(self) -> None:
@@ -181,8 +176,6 @@ class AgentService:
                 robot=self.robot, seq=seq, stamp_s=tel.stamp_s, kind=d.kind, x=d.x, y=d.y, size_m=d.size_m,
                 sigma_m=d.sigma_m))
             log.info("%s: detection %d: %s at (%.3f, %.3f)", self.robot, det.seq, det.kind, det.x, det.y)
-            if d.kind == "metal":
-                self.metal_sent[det.seq] = (d.x, d.y)
         for det in self.outbox.due(time.monotonic()):
             self.bus.put(k.robot(self.robot, "detection"), det)
         self.bus.put(k.robot(self.robot, "pose"), res.pose)

@@ -838,7 +838,7 @@ def test_a_robot_boxed_in_over_ground_where_a_mine_was_found_since(clear_of_mine
     assert phase["min_out"] >= min(phase["min_in"], 0.075) - 0.004, phase
 
 
-@pytest.mark.parametrize("status", ["candidate", "confirmed"])
+@pytest.mark.parametrize("status", ["candidate", "confirmed", "own report, rejected"])
 def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_when_it_is_rejected(status):
     """Seen in the fault runs: a robot's detector, turning, raised a false alarm with the body in the field's
     corner; its keep-out, the corner and the way it came (its body had passed 3 cm from the point) left no way
@@ -846,7 +846,8 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
     rest of the mission. A candidate that is not confirmed and lies where the footprint passes when the body
     turns on the spot is looked at again from where it stands, turning (the body moves nowhere); the fleet's
     map rejects it on the look's readings, the keep-out is lifted, and the robot goes to its goal. A confirmed
-    mine is not looked at again: the robot stays put."""
+    mine is not looked at again: the robot stays put. Its own report that the map holds rejected (a hit the
+    misses before outweigh) is lifted when the look sees nothing there."""
     sc = way_out(scenario(POCKET), True)
     cand: dict = {}
     phase = {"n": 0, "at_stop": math.inf, "min_look": math.inf}
@@ -864,7 +865,12 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
             cx = o.x + a.profile.detector_offset_m * math.cos(bearing)
             cy = o.y + a.profile.detector_offset_m * math.sin(bearing)
             cand["xy"] = (cx, cy)
-            a.on_map_mines([MineRecord(0, cx, cy, 0.9, status, 1)])
+            if status == "own report, rejected":
+                a.on_known_mine(cx, cy)
+                a.own_reports.append((cx, cy))
+                a.on_map_mines([MineRecord(0, cx, cy, 0.1, "rejected", 1)])
+            else:
+                a.on_map_mines([MineRecord(0, cx, cy, 0.9, status, 1)])
             x, y, _ = run.true_pose("r1")
             assert not a.grid.is_free(x, y) and a._escape() is None, "not boxed in: the test shows nothing"
             phase["at_stop"] = gap(run)
@@ -874,7 +880,8 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
             phase["min_look"] = min(phase["min_look"], gap(run))
             looked = any("turning over it again" in e for e in run.events["r1"])
             if looked and not (a.legs and a.legs[0].own_look):  # the look is over: the fleet rejects it
-                a.on_map_mines([MineRecord(0, *cand["xy"], 0.2, "rejected", 1)])
+                if status == "candidate":
+                    a.on_map_mines([MineRecord(0, *cand["xy"], 0.2, "rejected", 1)])
                 phase["n"] = 2
 
     lane = Task(task_id="in", robot="r1", kind="sweep", lanes=((0.2, 0.316, 0.59, 0.316),))
@@ -894,28 +901,25 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
 def test_own_reports_of_one_mine_become_the_maps_record():
     """A robot's several reports of one mine (a pass again, a turn over it: a few centimetres apart) were each a
     keep-out of its own beside the fleet's fused candidate, walling in more ground than the mine needs. Once the
-    map shows a live record within OWN_REPORT_MERGE_M of a report, the record's keep-out stands for it; a report
-    the map does not show yet stays, and a rejection of a report not yet acknowledged does not lift it."""
+    map shows a live record within OWN_REPORT_MERGE_M of a report, the record's keep-out stands for it. A report
+    no live record stands for stays, even if the map holds a rejected record there (a hit the misses before
+    outweigh): the robot that sensed metal keeps out of it."""
     sc = scenario(POCKET)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
-    for x, y in ((0.40, 0.20), (0.43, 0.21), (0.40, 0.23)):
+    far = (0.25, 0.10)
+    for x, y in ((0.40, 0.20), (0.43, 0.21), (0.40, 0.23), far):
         a.on_known_mine(x, y)
         a.own_reports.append((x, y))
-        a.unacked.append((x, y))
-    far = (0.25, 0.10)
-    a.on_known_mine(*far)
-    a.own_reports.append(far)
-    a.unacked.append(far)
-    rejected_far = MineRecord(1, *far, 0.1, "rejected", 1)
-    a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.9, "candidate", 3), rejected_far])
-    assert sorted(a.mines) == sorted([far, (0.415, 0.212)]), a.mines
-    assert a.grid.is_blocked(0.415, 0.212) and a.grid.is_blocked(*far)
+    for _ in range(2):
+        a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.9, "candidate", 3), MineRecord(1, *far, 0.1, "rejected", 1)])
+        assert sorted(a.mines) == sorted([far, (0.415, 0.212)]), a.mines
+        assert a.grid.is_blocked(0.415, 0.212) and a.grid.is_blocked(*far)
     # a point only the dropped report at (0.40, 0.23) kept out of: 10.5 cm beyond it from the record
     ux, uy = (0.40 - 0.415) / math.hypot(0.015, 0.018), (0.23 - 0.212) / math.hypot(0.015, 0.018)
     assert not a.grid.is_blocked(0.40 + 0.105 * ux, 0.23 + 0.105 * uy), "a dropped report's keep-out stayed"
-    a.on_report_acked(*far)  # fused: the rejection now speaks for it
-    a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.9, "candidate", 3), rejected_far])
-    assert a.mines == [(0.415, 0.212)] and not a.grid.is_blocked(*far)
+    assert a.own_reports == [far]
+    a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.2, "rejected", 3), MineRecord(1, *far, 0.1, "rejected", 1)])
+    assert a.mines == [far], "the record that stood for the reports was rejected: its keep-out is lifted"
 
 
 @pytest.mark.parametrize("clear_of_mines", [False, True])
