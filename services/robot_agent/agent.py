@@ -233,6 +233,8 @@ class AgentCore:
         self.backoff_ticks = 0
         self.mines: list[tuple[float, float]] = []  # the keep-outs: the map's live mines and own reports
         self.own_reports: list[tuple[float, float]] = []  # own metal reports no live record of the map stands for
+        self.map_live: list[tuple[float, float]] = []  # the last map's candidates and confirmed mines
+        self.pinned: list[tuple[float, float]] = []  # mines known from elsewhere (on_known_mine)
         self.confirmed: list[tuple[float, float]] = []  # the map's confirmed mines
         self.rejected: list[tuple[float, float]] = []  # and its rejected ones
         self.box_looks: list[tuple[float, float]] = []  # candidates looked at again because they boxed it in
@@ -342,19 +344,16 @@ class AgentCore:
         self.grid = g
 
     def on_known_mine(self, x: float, y: float) -> None:
-        """A mine the fleet knows (from the coordinator's map): keep out of it. The candidate a confirm task
-        looks at is the exception while the look lasts: its half pass stops the body short of it by itself."""
-        t = self.lifted
-        if t is not None and math.hypot(x - t[0], y - t[1]) < 0.03:
-            return
-        if all(math.hypot(x - mx, y - my) > 0.02 for mx, my in self.mines):
-            self.mines.append((x, y))
-            self.grid.add_disc(x, y, self.profile.keepout_radius_m)
+        """A mine the fleet knows from elsewhere than the map (a test, an operator): keep out of it until a
+        rejection lifts it."""
+        self.pinned.append((x, y))
+        self._sync_mines()
 
     def on_map_mines(self, records) -> None:
-        """The fleet's mine map (MineRecord-like: x, y, status): keep out of every candidate and confirmed
-        mine; lift the keep-outs of rejected ones, unless a live candidate lies there too (a rejected
-        duplicate must not uncover the real mine beside it). Rejections first, so nothing live is lifted.
+        """The fleet's mine map (MineRecord-like: x, y, status): keep out of its candidates and confirmed mines,
+        where the map puts them now (a candidate moves to its better estimate as hits come: the place it had
+        is no keep-out any more). A rejected record lifts what was pinned there, unless a live one lies there
+        too (a rejected duplicate must not uncover the real mine beside it).
         An own report the map shows (a live record within OWN_REPORT_MERGE_M) is that record from now on: the
         keep-out moves to the fused position, so the several reports of one mine (a pass again, a turn over
         it) do not stay as keep-outs of their own beside it and box the robot in. A rejection never lifts an
@@ -366,46 +365,51 @@ class AgentCore:
         self.confirmed = [(r.x, r.y) for r in records if r.status == "confirmed"]
         self.rejected = [(r.x, r.y) for r in records if r.status == "rejected"]
         for x, y in self.rejected:
-            if any(math.hypot(x - lx, y - ly) <= 0.03 for lx, ly in live):
-                continue
-            if any(math.hypot(x - q[0], y - q[1]) <= 0.03 for q in self.own_reports):
-                continue
-            self.on_rejected_mine(x, y)
-        self._absorb_own_reports(live)
-        for x, y in live:
-            self.on_known_mine(x, y)
-
-    def _absorb_own_reports(self, live: list[tuple[float, float]]) -> None:
-        """Own reports the map now shows are its records: drop each one's keep-out (the record's own is added
-        by the caller; a look's lifted keep-out becomes the record's, restored when the look ends)."""
-        stale = []
-        for p in list(self.own_reports):
-            d = [math.hypot(p[0] - x, p[1] - y) for x, y in live]
-            if not d or min(d) > OWN_REPORT_MERGE_M:
-                continue
-            self.own_reports.remove(p)
-            if min(d) <= 1e-6:
-                continue
-            rec = live[int(np.argmin(d))]
-            if self.lifted is not None and math.hypot(p[0] - self.lifted[0], p[1] - self.lifted[1]) < 0.03:
-                self.lifted = rec
-            elif p in self.mines:
-                stale.append(p)
-        if not stale:
-            return
-        self.mines = [m for m in self.mines if m not in stale]
-        self._rebuild_grid_without(stale, self.profile.keepout_radius_m)
-        for mx, my in self.mines:  # the rebuild lifts every keep-out within 3 cm of a stale one: put those back
-            if any(math.hypot(mx - x, my - y) <= 0.03 for x, y in stale):
-                self.grid.add_disc(mx, my, self.profile.keepout_radius_m)
+            if all(math.hypot(x - lx, y - ly) > 0.03 for lx, ly in live):
+                self.pinned = [q for q in self.pinned if math.hypot(x - q[0], y - q[1]) > 0.03]
+        self.own_reports = [q for q in self.own_reports
+                            if all(math.hypot(q[0] - x, q[1] - y) > OWN_REPORT_MERGE_M for x, y in live)]
+        t = self.lifted
+        if t is not None and live:  # a look's lifted keep-out follows its candidate as the map moves it
+            d = [math.hypot(t[0] - x, t[1] - y) for x, y in live]
+            if min(d) <= OWN_REPORT_MERGE_M:
+                self.lifted = live[int(np.argmin(d))]
+        self.map_live = live
+        self._sync_mines()
 
     def on_rejected_mine(self, x: float, y: float) -> None:
-        """The fleet's second look found nothing there: lift that keep-out (the grid is rebuilt without it)."""
-        keep = [(mx, my) for mx, my in self.mines if math.hypot(x - mx, y - my) > 0.03]
-        if len(keep) == len(self.mines):
-            return
-        self.mines = keep
-        self._rebuild_grid_without([(x, y)], self.profile.keepout_radius_m)
+        """Nothing is there after all (a look from a box saw nothing where the map holds it rejected): lift
+        every keep-out of this robot's own within 3 cm of it."""
+        self.pinned = [q for q in self.pinned if math.hypot(x - q[0], y - q[1]) > 0.03]
+        self.own_reports = [q for q in self.own_reports if math.hypot(x - q[0], y - q[1]) > 0.03]
+        self._sync_mines()
+
+    def _sync_mines(self) -> None:
+        """The keep-outs (`mines`, discs in the planning grid): the map's live records, own reports no record
+        stands for yet and pinned mines, one per 2 cm, less the one a look has lifted while it lasts."""
+        want: list[tuple[float, float]] = []
+        t = self.lifted
+        for q in self.map_live + self.own_reports + self.pinned:
+            if t is not None and math.hypot(q[0] - t[0], q[1] - t[1]) < 0.03:
+                continue
+            if any(math.hypot(q[0] - w[0], q[1] - w[1]) <= 0.02 for w in want):
+                continue
+            # a keep-out already within 2 cm stands for it (a candidate nudged by a hit moves no disc)
+            want.append(next((m for m in self.mines if math.hypot(m[0] - q[0], m[1] - q[1]) <= 0.02
+                              and m not in want), q))
+        gone = [m for m in self.mines if m not in want]
+        new = [q for q in want if q not in self.mines]
+        self.mines = want
+        r = self.profile.keepout_radius_m
+        if gone:
+            drop = set(gone)
+            kept = [sh for sh in self.grid.shapes if not (_is_disc(sh, r) and (sh.x, sh.y) in drop)]
+            g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
+                                          border_m=self.grid.border_m)
+            g.version = self.grid.version + 1
+            self.grid = g
+        for x, y in new:
+            self.grid.add_disc(x, y, r)
 
     # -- tasks ------------------------------------------------------------------------------------------------
     def on_task(self, task: Task) -> bool:
@@ -474,14 +478,14 @@ class AgentCore:
         if t is None or self.lifted is not None:
             return
         known = [(mx, my) for mx, my in self.mines if math.hypot(mx - t[0], my - t[1]) < 0.03]
-        self.on_rejected_mine(*t)
         self.lifted = known[0] if known else t
+        self._sync_mines()
 
     def _restore_keepout(self) -> None:
         """The look is over (or pre-empted): the candidate is a keep-out again until the fleet rejects it."""
-        t, self.lifted = self.lifted, None
-        if t is not None:
-            self.on_known_mine(*t)
+        if self.lifted is not None:
+            self.lifted = None
+            self._sync_mines()
 
     def _confirm_legs(self, goal: tuple[float, float], speed: float, scan_speed: float) -> list[Leg]:
         """A confirm task with a goal only: approach the candidate from across the lanes, then a half pass at
@@ -743,7 +747,6 @@ class AgentCore:
         near = [q for q in self.own_reports if math.hypot(mx - q[0], my - q[1]) <= 0.03]
         seen = any(math.hypot(mx - q[0], my - q[1]) <= OWN_REPORT_MERGE_M for q in self.own_reports[n_reports:])
         if near and not seen and any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.rejected):
-            self.own_reports = [q for q in self.own_reports if q not in near]
             self.on_rejected_mine(mx, my)
         kept = any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.mines)
         decided = not kept or any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.confirmed)
@@ -1278,8 +1281,8 @@ class AgentCore:
         mx, my = (hx + lead * vx / speed, hy + lead * vy / speed) if speed > 1e-3 else (hx, hy)
         detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
-        self.on_known_mine(mx, my)
         self.own_reports.append((mx, my))
+        self._sync_mines()
         self.backoff = (mx, my)
         self.backoff_ticks = 0
         if not (self.legs and self.legs[0].own_look):

@@ -866,7 +866,6 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
             cy = o.y + a.profile.detector_offset_m * math.sin(bearing)
             cand["xy"] = (cx, cy)
             if status == "own report, rejected":
-                a.on_known_mine(cx, cy)
                 a.own_reports.append((cx, cy))
                 a.on_map_mines([MineRecord(0, cx, cy, 0.1, "rejected", 1)])
             else:
@@ -907,18 +906,21 @@ def test_own_reports_of_one_mine_become_the_maps_record():
     sc = scenario(POCKET)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     far = (0.25, 0.10)
-    for x, y in ((0.40, 0.20), (0.43, 0.21), (0.40, 0.23), far):
-        a.on_known_mine(x, y)
-        a.own_reports.append((x, y))
+    a.own_reports += [(0.40, 0.20), (0.43, 0.21), (0.40, 0.23), far]
+    a._sync_mines()
     for _ in range(2):
         a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.9, "candidate", 3), MineRecord(1, *far, 0.1, "rejected", 1)])
-        assert sorted(a.mines) == sorted([far, (0.415, 0.212)]), a.mines
+        assert len(a.mines) == 2 and far in a.mines, a.mines
+        (mx, my), = (m for m in a.mines if m != far)
+        assert math.hypot(mx - 0.415, my - 0.212) <= 0.02, "one keep-out, within 2 cm of the record, stands for it"
         assert a.grid.is_blocked(0.415, 0.212) and a.grid.is_blocked(*far)
     # a point only the dropped report at (0.40, 0.23) kept out of: 10.5 cm beyond it from the record
     ux, uy = (0.40 - 0.415) / math.hypot(0.015, 0.018), (0.23 - 0.212) / math.hypot(0.015, 0.018)
     assert not a.grid.is_blocked(0.40 + 0.105 * ux, 0.23 + 0.105 * uy), "a dropped report's keep-out stayed"
     assert a.own_reports == [far]
-    a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.2, "rejected", 3), MineRecord(1, *far, 0.1, "rejected", 1)])
+    a.on_map_mines([MineRecord(0, 0.44, 0.19, 0.9, "candidate", 4), MineRecord(1, *far, 0.1, "rejected", 1)])
+    assert sorted(a.mines) == sorted([far, (0.44, 0.19)]), "the keep-out follows the candidate the map moved"
+    a.on_map_mines([MineRecord(0, 0.44, 0.19, 0.2, "rejected", 4), MineRecord(1, *far, 0.1, "rejected", 1)])
     assert a.mines == [far], "the record that stood for the reports was rejected: its keep-out is lifted"
 
 
