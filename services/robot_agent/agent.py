@@ -235,6 +235,9 @@ class AgentCore:
         self.own_reports: list[tuple[float, float]] = []  # own metal reports no live record of the map stands for
         self.map_live: list[tuple[float, float]] = []  # the last map's candidates and confirmed mines
         self.pinned: list[tuple[float, float]] = []  # mines known from elsewhere (on_known_mine)
+        self.map_hits: list[tuple[float, float, int]] = []  # the last map's records: where, and the hits counted
+        # each own report: the hits the map had counted within 3 cm when it was made (more since: fused)
+        self.report_hits: dict[tuple[float, float], int] = {}
         self.confirmed: list[tuple[float, float]] = []  # the map's confirmed mines
         self.rejected: list[tuple[float, float]] = []  # and its rejected ones
         self.box_looks: list[tuple[float, float]] = []  # candidates looked at again because they boxed it in
@@ -244,7 +247,8 @@ class AgentCore:
         self.verdict: tuple[float, float, float | None, int] | None = None
         # where the body centre has been (a point per TRAIL_STEP_M): the way back out of a pocket (_retrace)
         self.trail: deque[tuple[float, float]] = deque(maxlen=2000)
-        self.retrace_floor: float | None = None  # on a way out (_retrace): the least contact distance it has
+        # on a way out (_retrace): the least contact distance it has, to obstacles and the edge, and to keep-outs
+        self.retrace_floor: tuple[float, float] | None = None
         self.retrace_end = (math.inf, math.inf)  # and where the retrace ends
         # other robots: id -> (x, y, phi, stamp_s); their scenario starts until their poses arrive, so the range
         # sensors do not map a neighbour as an obstacle in the first ticks
@@ -357,16 +361,21 @@ class AgentCore:
         An own report the map shows (a live record within OWN_REPORT_MERGE_M) is that record from now on: the
         keep-out moves to the fused position, so the several reports of one mine (a pass again, a turn over
         it) do not stay as keep-outs of their own beside it and box the robot in. A rejection never lifts an
-        own report no live record has stood for: metal seen there again and not fused yet (the rejection is
-        older), or a hit the map holds no mine for (the misses of the passes before outweigh it; Bayes gives a
-        mine there a few per cent): the robot that sensed it keeps out, unless it boxes it in and a look again
-        from where it stands sees nothing (`_look_at_what_boxes_in`)."""
+        own report before the map has counted it (the record's hits have gone up since the report): metal seen
+        again beside an old rejection keeps its keep-out until the coordinator has fused it. A hit the map holds
+        no mine for (the misses of the passes before outweigh it) comes back as a rejected record, and the map,
+        the fleet's one view (the other robots drive there), lifts it."""
         live = [(r.x, r.y) for r in records if r.status != "rejected"]
         self.confirmed = [(r.x, r.y) for r in records if r.status == "confirmed"]
         self.rejected = [(r.x, r.y) for r in records if r.status == "rejected"]
-        for x, y in self.rejected:
-            if all(math.hypot(x - lx, y - ly) > 0.03 for lx, ly in live):
-                self.pinned = [q for q in self.pinned if math.hypot(x - q[0], y - q[1]) > 0.03]
+        self.map_hits = [(r.x, r.y, int(r.hits)) for r in records]
+        for r in records:
+            if r.status != "rejected" or any(math.hypot(r.x - lx, r.y - ly) <= 0.03 for lx, ly in live):
+                continue
+            self.pinned = [q for q in self.pinned if math.hypot(r.x - q[0], r.y - q[1]) > 0.03]
+            # an own report the map has counted (its hits went up since) and holds rejected: lifted
+            self.own_reports = [q for q in self.own_reports if math.hypot(r.x - q[0], r.y - q[1]) > 0.03
+                                or r.hits <= self.report_hits.get(q, 0)]
         self.own_reports = [q for q in self.own_reports
                             if all(math.hypot(q[0] - x, q[1] - y) > OWN_REPORT_MERGE_M for x, y in live)]
         t = self.lifted
@@ -818,7 +827,10 @@ class AgentCore:
             way = self._trail_back(goal, 0.0)
         if way is None:
             return None
-        self.retrace_floor = min(self._contact_distance(float(x), float(y)) for x, y in way) - 0.002
+        parts = [self._contact_parts(float(x), float(y)) for x, y in way]
+        # each kind of contact its own floor: a way past a robot's disc with no room to spare must not let the
+        # filter take the body into a keep-out (a fault-runs seed ran over a known mine so)
+        self.retrace_floor = (min(o for o, _ in parts) - 0.002, min(k for _, k in parts) - 0.002)
         keep = _simplify(way, 0.003)  # straight hops 3 mm off it at most, joined by turns on the spot
         self.retrace_end = (float(keep[-1, 0]), float(keep[-1, 1]))
         return keep, how
@@ -952,6 +964,10 @@ class AgentCore:
         (to the disc's edge), because a robot left inside one's margin (its back-off blocked) must be able to
         leave along it: on the raster a tangent step can read nearer by a fraction of a cell, and the filter
         held such a robot for good."""
+        return min(self._contact_parts(x, y))
+
+    def _contact_parts(self, x: float, y: float) -> tuple[float, float]:
+        """`_contact_distance` in two: (to obstacle cells and the field's edge, to the keep-outs)."""
         g = self.grid
         if self._edt_version != g.version:
             kept = [sh for sh in g.shapes if not _is_disc(sh, self.profile.keepout_radius_m)]
@@ -961,12 +977,12 @@ class AgentCore:
             self._edt_version = g.version
         r, c = g.cell_of(x, y)
         if not (0 <= r < g.rows and 0 <= c < g.cols):
-            return 0.0
+            return 0.0, 0.0
         x0, y0, x1, y1 = self.scenario.field.bounds
         # the field's edge: not a wall, but not to be crossed; exact, so it gets the cell's worth of margin back
         border = min(x - x0, x1 - x, y - y0, y1 - y) + self.profile.safety_margin_m - 0.005
         keep = min((math.hypot(x - mx, y - my) for mx, my in self.mines), default=math.inf)
-        return float(min(self._edt[r, c], border, keep - self.profile.keepout_radius_m))
+        return float(min(self._edt[r, c], border)), float(keep - self.profile.keepout_radius_m)
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
         """Stop the motion that would bring the body into contact with an obstacle or a known mine's keep-out
@@ -990,8 +1006,10 @@ class AgentCore:
             phi += w * dt
             x += u * dt * math.cos(phi)
             y += u * dt * math.sin(phi)
-            ahead = self._contact_distance(x, y)
-            if ahead < need and ahead < here - 1e-6 and (self.retrace_floor is None or ahead < self.retrace_floor):
+            ahead_o, ahead_k = self._contact_parts(x, y)
+            ahead = min(ahead_o, ahead_k)
+            f = self.retrace_floor
+            if ahead < need and ahead < here - 1e-6 and (f is None or ahead_o < f[0] or ahead_k < f[1]):
                 self.stopped_by_robot = False
                 return 0.0, w, True
             near = min((math.hypot(rx - x, ry - y) for rx, ry in robots), default=math.inf)
@@ -1282,6 +1300,8 @@ class AgentCore:
         detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
         self.own_reports.append((mx, my))
+        self.report_hits[(mx, my)] = max((h for x, y, h in self.map_hits if math.hypot(x - mx, y - my) <= 0.03),
+                                         default=0)
         self._sync_mines()
         self.backoff = (mx, my)
         self.backoff_ticks = 0

@@ -846,8 +846,8 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
     rest of the mission. A candidate that is not confirmed and lies where the footprint passes when the body
     turns on the spot is looked at again from where it stands, turning (the body moves nowhere); the fleet's
     map rejects it on the look's readings, the keep-out is lifted, and the robot goes to its goal. A confirmed
-    mine is not looked at again: the robot stays put. Its own report that the map holds rejected (a hit the
-    misses before outweigh) is lifted when the look sees nothing there."""
+    mine is not looked at again: the robot stays put. Its own report beside a rejected record, which the map
+    has not counted yet, is lifted when the look sees nothing there."""
     sc = way_out(scenario(POCKET), True)
     cand: dict = {}
     phase = {"n": 0, "at_stop": math.inf, "min_look": math.inf}
@@ -865,8 +865,9 @@ def test_a_robot_boxed_in_beside_a_candidate_turns_over_it_again_and_gets_out_wh
             cx = o.x + a.profile.detector_offset_m * math.cos(bearing)
             cy = o.y + a.profile.detector_offset_m * math.sin(bearing)
             cand["xy"] = (cx, cy)
-            if status == "own report, rejected":
+            if status == "own report, rejected":  # beside an old rejected record, not counted by the map yet
                 a.own_reports.append((cx, cy))
+                a.report_hits[(cx, cy)] = 1
                 a.on_map_mines([MineRecord(0, cx, cy, 0.1, "rejected", 1)])
             else:
                 a.on_map_mines([MineRecord(0, cx, cy, 0.9, status, 1)])
@@ -901,12 +902,13 @@ def test_own_reports_of_one_mine_become_the_maps_record():
     """A robot's several reports of one mine (a pass again, a turn over it: a few centimetres apart) were each a
     keep-out of its own beside the fleet's fused candidate, walling in more ground than the mine needs. Once the
     map shows a live record within OWN_REPORT_MERGE_M of a report, the record's keep-out stands for it. A report
-    no live record stands for stays, even if the map holds a rejected record there (a hit the misses before
-    outweigh): the robot that sensed metal keeps out of it."""
+    the map has not counted yet stays, even beside a rejected record (metal seen again there, not fused yet);
+    once the map has counted it (the record's hits went up) and holds it rejected, it is lifted."""
     sc = scenario(POCKET)
     a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
     far = (0.25, 0.10)
     a.own_reports += [(0.40, 0.20), (0.43, 0.21), (0.40, 0.23), far]
+    a.report_hits[far] = 1  # made beside a record with one hit already: not counted by the map yet
     a._sync_mines()
     for _ in range(2):
         a.on_map_mines([MineRecord(0, 0.415, 0.212, 0.9, "candidate", 3), MineRecord(1, *far, 0.1, "rejected", 1)])
@@ -922,6 +924,26 @@ def test_own_reports_of_one_mine_become_the_maps_record():
     assert sorted(a.mines) == sorted([far, (0.44, 0.19)]), "the keep-out follows the candidate the map moved"
     a.on_map_mines([MineRecord(0, 0.44, 0.19, 0.2, "rejected", 4), MineRecord(1, *far, 0.1, "rejected", 1)])
     assert a.mines == [far], "the record that stood for the reports was rejected: its keep-out is lifted"
+    # the map has counted it (two hits now) and holds it rejected still (the misses before outweigh it): lifted
+    a.on_map_mines([MineRecord(0, 0.44, 0.19, 0.2, "rejected", 4), MineRecord(1, *far, 0.1, "rejected", 2)])
+    assert a.mines == [] and a.own_reports == []
+
+
+def test_a_way_outs_floor_for_obstacles_does_not_let_the_body_into_a_keep_out():
+    """A way out lets the safety filter's contact distance fall to the way's own least (`retrace_floor`). It was
+    one floor for every contact: a way back past another robot's disc with no room to spare (0) let the body
+    into a known mine's keep-out, and a fault-runs seed ran over that mine. Each kind of contact has its own
+    floor: the keep-outs' is the way's least distance to them."""
+    sc = scenario(POCKET)
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    a.odom.x, a.odom.y, a.odom.phi = 0.3, 0.2, 0.0
+    a.on_known_mine(0.39, 0.2)  # the keep-out's edge 5.5 cm ahead of the centre: within the filter's distance
+    obstacle, keep_out = a._contact_parts(a.odom.x, a.odom.y)
+    assert keep_out == pytest.approx(0.055) and obstacle > keep_out
+    a.retrace_floor = (-0.002, keep_out - 0.002)
+    assert a._safety_filter(0.1, 0.0)[2], "the body went on toward the keep-out, below the way's least to it"
+    a.retrace_floor = (-0.002, -0.002)  # a way that itself goes that near it: let through, as before
+    assert not a._safety_filter(0.1, 0.0)[2]
 
 
 @pytest.mark.parametrize("clear_of_mines", [False, True])
