@@ -73,8 +73,8 @@ MAX_ENCODER_GAP_TICKS = 600  # a longer gap (a firmware reset may restart its co
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
 WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
 UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
-# a robot's own metal report is the fleet map's candidate within this (the coordinator counts a hit on the candidate
-# within its match radius, two footprint radii, and one more): the keep-out moves to where the map puts the mine
+# a robot's own metal report is the fleet map's live record within this (the coordinator's match radius, two
+# footprint radii: a cluster that near a candidate is that candidate): the keep-out moves to where the map puts it
 OWN_REPORT_MERGE_M = 0.05
 VERDICT_WAIT_S = 5.0  # after a look from a box, how long the robot stands waiting for the map's verdict on it
 
@@ -231,7 +231,7 @@ class AgentCore:
         self.stopped_by_robot = False  # the safety filter's last stop was for a robot, not an obstacle or keep-out
         self.found: Found | None = None  # the mine just found, while the robot passes over it again
         self.backoff_ticks = 0
-        self.mines: list[tuple[float, float]] = []  # the keep-outs: the map's live mines and own reports
+        self.mines: list[tuple[float, float]] = []  # the keep-outs (_sync_mines): map, own reports, pinned
         self.own_reports: list[tuple[float, float]] = []  # own metal reports no live record of the map stands for
         self.map_live: list[tuple[float, float]] = []  # the last map's candidates and confirmed mines
         self.pinned: list[tuple[float, float]] = []  # mines known from elsewhere (on_known_mine)
@@ -337,7 +337,7 @@ class AgentCore:
         return max(self.grid.cell_m, self.profile.robot_plan_gap_m - self.grid.inflation_m)
 
     def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float) -> None:
-        """The planning grid without the discs of this radius at these points (a lifted keep-out, a robot back)."""
+        """The planning grid without the discs of this radius at these points (a silent robot heard again)."""
         def lifted(s) -> bool:
             return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
 
