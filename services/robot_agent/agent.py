@@ -235,10 +235,11 @@ class AgentCore:
         self.own_reports: list[tuple[float, float]] = []  # own metal reports no live record of the map stands for
         self.map_live: list[tuple[float, float]] = []  # the last map's candidates and confirmed mines
         self.pinned: list[tuple[float, float]] = []  # mines known from elsewhere (on_known_mine)
-        # the last map's records: (x, y, status, hits counted)
-        self.records: list[tuple[float, float, str, int]] = []
+        self.map_hits: list[tuple[float, float, int]] = []  # the last map's records: where, and the hits counted
         # each own report: the hits the map had counted within 3 cm when it was made (more since: fused)
         self.report_hits: dict[tuple[float, float], int] = {}
+        self.confirmed: list[tuple[float, float]] = []  # the map's confirmed mines
+        self.rejected: list[tuple[float, float]] = []  # and its rejected ones
         self.box_looks: list[tuple[float, float]] = []  # candidates looked at again because they boxed it in
         self.no_way_out = False  # the last plan found the body in a blocked cell with no way out
         # the candidate a look from a box was at, while the robot waits for the map's verdict on it: (x, y, until
@@ -340,11 +341,8 @@ class AgentCore:
         def lifted(s) -> bool:
             return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
 
-        self._rebuild_grid([s for s in self.grid.shapes if not lifted(s)])
-
-    def _rebuild_grid(self, shapes) -> None:
-        """The planning grid made again from these shapes (some taken out), its version one on."""
-        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, shapes, self.grid.inflation_m,
+        kept = [s for s in self.grid.shapes if not lifted(s)]
+        g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
                                       border_m=self.grid.border_m)
         g.version = self.grid.version + 1
         self.grid = g
@@ -368,7 +366,9 @@ class AgentCore:
         no mine for (the misses of the passes before outweigh it) comes back as a rejected record, and the map,
         the fleet's one view (the other robots drive there), lifts it."""
         live = [(r.x, r.y) for r in records if r.status != "rejected"]
-        self.records = [(r.x, r.y, r.status, int(r.hits)) for r in records]
+        self.confirmed = [(r.x, r.y) for r in records if r.status == "confirmed"]
+        self.rejected = [(r.x, r.y) for r in records if r.status == "rejected"]
+        self.map_hits = [(r.x, r.y, int(r.hits)) for r in records]
         for r in records:
             if r.status != "rejected" or any(math.hypot(r.x - lx, r.y - ly) <= 0.03 for lx, ly in live):
                 continue
@@ -384,12 +384,7 @@ class AgentCore:
             if min(d) <= OWN_REPORT_MERGE_M:
                 self.lifted = live[int(np.argmin(d))]
         self.map_live = live
-        self.report_hits = {q: h for q, h in self.report_hits.items() if q in self.own_reports}
         self._sync_mines()
-
-    def _with_status(self, status: str) -> list[tuple[float, float]]:
-        """Where the last map's records of this status are."""
-        return [(x, y) for x, y, st, _ in self.records if st == status]
 
     def on_rejected_mine(self, x: float, y: float) -> None:
         """Nothing is there after all (a look from a box saw nothing where the map holds it rejected): lift
@@ -417,7 +412,11 @@ class AgentCore:
         r = self.profile.keepout_radius_m
         if gone:
             drop = set(gone)
-            self._rebuild_grid([sh for sh in self.grid.shapes if not (_is_disc(sh, r) and (sh.x, sh.y) in drop)])
+            kept = [sh for sh in self.grid.shapes if not (_is_disc(sh, r) and (sh.x, sh.y) in drop)]
+            g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
+                                          border_m=self.grid.border_m)
+            g.version = self.grid.version + 1
+            self.grid = g
         for x, y in new:
             self.grid.add_disc(x, y, r)
 
@@ -730,7 +729,7 @@ class AgentCore:
         o, p = self.odom, self.profile
         best = None
         for mx, my in self.mines:
-            if any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self._with_status("confirmed") + self.box_looks):
+            if any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.confirmed + self.box_looks):
                 continue
             off = abs(math.hypot(mx - o.x, my - o.y) - p.detector_offset_m)
             if off <= 0.8 * p.detector_radius_m and (best is None or off < best[0]):
@@ -756,10 +755,10 @@ class AgentCore:
         mx, my, until, n_reports = self.verdict
         near = [q for q in self.own_reports if math.hypot(mx - q[0], my - q[1]) <= 0.03]
         seen = any(math.hypot(mx - q[0], my - q[1]) <= OWN_REPORT_MERGE_M for q in self.own_reports[n_reports:])
-        if near and not seen and any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self._with_status("rejected")):
+        if near and not seen and any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.rejected):
             self.on_rejected_mine(mx, my)
         kept = any(math.hypot(mx - x, my - y) <= 0.02 for x, y in self.mines)
-        decided = not kept or any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self._with_status("confirmed"))
+        decided = not kept or any(math.hypot(mx - x, my - y) <= 0.03 for x, y in self.confirmed)
         if until is None:
             until = self.stamp_s + VERDICT_WAIT_S
             self.verdict = (mx, my, until, n_reports)
@@ -1301,7 +1300,7 @@ class AgentCore:
         detections.append(NewDetection("metal", mx, my, 0.0, o.sigma_m))
         events.append(f"metal at ({mx:.3f}, {my:.3f}): stopping")
         self.own_reports.append((mx, my))
-        self.report_hits[(mx, my)] = max((h for x, y, _, h in self.records if math.hypot(x - mx, y - my) <= 0.03),
+        self.report_hits[(mx, my)] = max((h for x, y, h in self.map_hits if math.hypot(x - mx, y - my) <= 0.03),
                                          default=0)
         self._sync_mines()
         self.backoff = (mx, my)
