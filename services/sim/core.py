@@ -455,7 +455,13 @@ class SimCore:
             return
         x1, y1, phi1 = self.pose[:, 0], self.pose[:, 1], self.pose[:, 2]
         mx, my = mines[:, 0], mines[:, 1]
-        under = points_to_chords(mx, my, x0, y0, x1, y1) <= self.body_radius_m[:, None]
+        # a mine counts once per pass: it stays under a robot until it is `contact_release_m` clear of the body
+        # and wheels (a body standing at a mine's edge and turning moves by a fraction of a millimetre, and each
+        # such wobble over the edge counted as another run-over)
+        release = self.contact_release_m[:, None]
+        d_body = points_to_chords(mx, my, x0, y0, x1, y1)
+        under = d_body <= self.body_radius_m[:, None]
+        near = d_body <= self.body_radius_m[:, None] + release
         half_axle = self.params.wheel_separation_m / 2.0
         if np.all(half_axle + self.wheel_half_width_m <= self.body_radius_m):
             sides: tuple[float, ...] = ()  # the wheels are inside the body's disc: it covers them
@@ -466,6 +472,7 @@ class SimCore:
             ox1, oy1 = -np.sin(phi1) * half_axle * side, np.cos(phi1) * half_axle * side
             d = points_to_chords(mx, my, x0 + ox0, y0 + oy0, x1 + ox1, y1 + oy1)
             under |= d <= self.wheel_half_width_m[:, None]
+            near |= d <= self.wheel_half_width_m[:, None] + release
         new = under & ~self._under_robot
         if new.any():
             for i, k in zip(*np.nonzero(new), strict=True):
@@ -473,7 +480,7 @@ class SimCore:
                 self._contacts.append(
                     Contact(self.robots[i], "mine", float(mx[k]), float(my[k]), self.tick, f"mine:{k}")
                 )
-        self._under_robot = under
+        self._under_robot = under | (self._under_robot & near)
 
     def _sense(self, draws: np.ndarray) -> None:
         """Every range sensor, from the body's edge (body_radius_m) at its mount angle, and its faults."""

@@ -323,6 +323,38 @@ def test_run_over_counted_once_per_pass_by_body_or_wheel():
     assert core.truth().mines_run_over == 2
 
 
+def test_a_body_wobbling_at_a_mines_edge_runs_over_it_once():
+    """A body that stops with its edge at a mine and wobbles there (a turn on the spot moves it by a fraction of a
+    millimetre) is over it once, not once per wobble: the mine stays under it until it is contact_release_m
+    clear (trial field-5 counted a lane's undetected run-over as runs over the detected mine so)."""
+    sc = scenario([("a", (0.0, 0.0, 0.0), None)], mines=[(0.12, 0.04)])
+    core = SimCore(sc)
+    r = core.body_radius_m[0]
+    while core.mines_run_over == 0:  # creep forward until the body's edge reaches the mine
+        run(core, 1, {"a": (0.03, 0.0)})
+        assert core.tick < 200, "the body never reached the mine"
+    run(core, 5, {"a": (0.0, 0.0)})
+
+    def gap() -> float:
+        x, y, _ = core.pose[0]
+        return math.hypot(0.12 - x, 0.04 - y) - r
+
+    gaps = []
+    for _ in range(3):  # back out past the edge by a millimetre or two, then in again
+        for u, out in ((-0.02, True), (0.02, False)):
+            for _ in range(100):
+                if (gap() > 0.001) if out else (gap() < 0.0):
+                    break
+                run(core, 1, {"a": (u, 0.0)})
+            run(core, 4, {"a": (0.0, 0.0)})
+            gaps.append(gap())
+    assert max(gaps) < core.contact_release_m[0] and min(gaps) < 0.0 < max(gaps), f"gaps to the edge {gaps}"
+    assert core.mines_run_over == 1, core.contacts()
+    run(core, 30, {"a": (-0.1, 0.0)})  # well clear, then over it again: a second pass
+    run(core, 40, {"a": (0.1, 0.0)})
+    assert core.mines_run_over == 2
+
+
 def test_metal_detector_in_the_loop():
     """A robot driving along a row of mines 0.2 m apart: about pd of the passes read metal, and every metal
     reading of a detected pass comes while a mine is under the footprint (or is one of the rare false alarms)."""
