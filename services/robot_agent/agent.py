@@ -7,7 +7,8 @@ A task becomes a queue of legs; each leg is a path of point h (the detector) fol
 of SPEC section 3 at a speed cap. Legs over ground that may not be swept run at the mine-safe speed of the
 profile. On a metal detection the robot stops at once (the detector leads the body), reports it, marks a
 keep-out disc, backs straight off over the ground it came from, and replans the rest of its leg around the disc.
-Range readings near the robot become obstacles in its map and trigger a replan when they cut its path.
+Range readings near the robot become obstacles in its map, and the front cone's farther ones do through a log-odds
+range grid (sonar.py); either triggers a replan when it cuts the robot's path.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from services.robot_agent.ground import GroundRecord
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner, smooth_path
 from services.robot_agent.planning._core import segments_free
+from services.robot_agent.sonar import RangeGrid
 from shared.geometry import Circle
 from shared.grid import OccupancyGrid
 from shared.kinematics import RobotProfile, limit_wheels, pose_velocity, uw_from_wheels, wrap_angle
@@ -76,6 +78,9 @@ UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its
 # a robot's own metal report is the fleet map's live record within this (the coordinator's match radius, two
 # footprint radii: a cluster that near a candidate is that candidate): the keep-out moves to where the map puts it
 OWN_REPORT_MERGE_M = 0.05
+RANGE_GRID_ACCEPT_M = 0.26  # a cell of the range grid with an object's evidence is mapped this near the body
+SONAR_DISC_M = 0.006  # such a cell's disc in the planning grid (its own cell; the inflation does the rest)
+RANGE_GRID_MAX_TURN_RADPS = 0.5  # readings taken turning faster than this do not go into the range grid
 VERDICT_WAIT_S = 5.0  # after a look from a box, how long the robot stands waiting for the map's verdict on it
 
 
@@ -264,6 +269,7 @@ class AgentCore:
         # robot's body stays in the field (its watchdog stops it); lifted when its poses come again
         self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
+        self.range_grid = RangeGrid(scenario.field.bounds, scenario.field.cell, profile.range_cone_rad)
         self.wait_ticks = 0
         self._last_u = 0.0
         self._prog_ref: tuple[float, float, float] | None = None
@@ -336,10 +342,12 @@ class AgentCore:
         centre keeps the safety filter's robot distance (2 body radii + 0.03) and a little more."""
         return max(self.grid.cell_m, self.profile.robot_plan_gap_m - self.grid.inflation_m)
 
-    def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float) -> None:
-        """The planning grid without the discs of this radius at these points (a silent robot heard again)."""
+    def _rebuild_grid_without(self, points: list[tuple[float, float]], radius_m: float,
+                              within_m: float = 0.03) -> None:
+        """The planning grid without the discs of this radius within `within_m` of these points (a silent robot
+        heard again, range-grid cells seen empty)."""
         def lifted(s) -> bool:
-            return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= 0.03 for x, y in points)
+            return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= within_m for x, y in points)
 
         kept = [s for s in self.grid.shapes if not lifted(s)]
         g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
@@ -1227,6 +1235,50 @@ class AgentCore:
             self.grid.add_disc(ox, oy, p.obstacle_sample_radius_m)
             detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
             changed = True
+        return self._range_evidence(tel, detections) or changed
+
+    def _range_evidence(self, tel: Telemetry, detections: list[NewDetection]) -> bool:
+        """The front and rear cones' readings, near and far, into the log-odds range grid (sonar.py). The cells
+        it takes for obstacles near the body go into the planning grid, and out again if later readings or the
+        body's own passage show them empty. They are not reported: one straight approach cannot tell an object
+        at one edge of the wedge from its mirror image at the other, so each such object comes with a ghost the
+        coordinator would split lanes round for good. True if the map changed."""
+        o = self.odom
+        p = self.profile
+        if abs(o.w_radps) > RANGE_GRID_MAX_TURN_RADPS:
+            return False  # turning fast: the reading's moment and the pose's part by degrees
+        x0, y0, x1, y1 = self.scenario.field.bounds
+        rg = self.range_grid
+        rg.clear_disc(o.x, o.y, p.body_radius_m - 0.01)  # where the body is, nothing is
+        for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
+            if abs(math.cos(mount)) < 0.9 or math.cos(mount) * o.u_mps < -0.01:
+                continue  # the side cones (a body turning on the spot or driving on never meets what they see),
+                # and the cone facing away from the motion
+            ang = o.phi + mount
+            sx, sy = o.x + p.body_radius_m * math.cos(ang), o.y + p.body_radius_m * math.sin(ang)
+            if 0.0 < r <= rg.use_m:
+                ex, ey = sx + r * math.cos(ang), sy + r * math.sin(ang)
+                arc_m = r * math.tan(rg.half)
+                if any(math.hypot(ex - rx, ey - ry) < self._robot_reach(st) + arc_m
+                       for rx, ry, _, st in self.others.values()):
+                    rg.update(sx, sy, ang, r, arc=False)  # another robot's echo: its wedge only
+                    continue
+            rg.update(sx, sy, ang, r)
+        changed = False
+        for cx, cy in rg.accept_near(o.x, o.y, p.body_radius_m + RANGE_GRID_ACCEPT_M):
+            cx, cy = float(cx), float(cy)
+            if not (x0 + 0.01 < cx < x1 - 0.01 and y0 + 0.01 < cy < y1 - 0.01):
+                continue
+            if any(math.hypot(cx - rx, cy - ry) < self._robot_reach(st) for rx, ry, _, st in self.others.values()):
+                continue
+            if any(float(s.distance(cx, cy)) < 0.06 for s in self.known_shapes):
+                continue
+            self.grid.add_disc(cx, cy, SONAR_DISC_M)
+            changed = True
+        if rg.revoked:
+            self._rebuild_grid_without(rg.revoked, SONAR_DISC_M, within_m=1e-6)
+            rg.revoked = []
+            changed = True
         return changed
 
     def _robot_reach(self, stamp_s: float) -> float:
@@ -1311,7 +1363,10 @@ class AgentCore:
             f = Found(mx, my, o.phi, o.distance_m, o.h)
             f.curve = not (o.u_mps > 0.02 and abs(o.w_radps) < 0.2)  # not straight ahead: no second pass
             self.found = f
-            if abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3:  # turning on the spot
+            # turning on the spot, and staying put: in the first ticks of a forward command after a turn the
+            # odometry still says "on the spot" (the motors' dead time), but the body is about to move on, and a
+            # turn look with no back-off let it coast 1.1 cm on, over the mine it had just found
+            if abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3 and abs(self._last_u) < 0.02:
                 f.turn = math.copysign(1.0, o.w_radps)
                 if self._start_turn_look(f, events):
                     self.backoff = None  # h swept onto it sideways: the body stays put and turns over it again

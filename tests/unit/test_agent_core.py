@@ -248,6 +248,39 @@ def test_exploration_finds_unknown_obstacles_and_reaches_its_goal(seed):
     assert_arrived(run, r.id, r.goal, f"explore seed {seed}")
 
 
+SHOULDER = """
+name = "shoulder"
+[field]
+width = 1.4
+height = 0.6
+[[obstacles]]
+x = 0.9
+y = %f
+radius = %f
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+@pytest.mark.parametrize("radius", [0.03, 0.07])
+def test_a_lane_past_an_unknown_obstacle_at_the_bodys_shoulder_goes_round_it(radius):
+    """The lane's body passes an obstacle nobody knows, its edge 5 cm off the track (inside the 6 cm
+    half-width): the front cone holds it only beyond 0.4 m, where the on-axis rule does not map, and the side
+    cones only abeam. Before the range grid the body hit it (trial field-5). It must not touch it, on any seed."""
+    for seed in range(6):
+        sc = scenario(SHOULDER % (0.3 + 0.05 + radius, radius))
+        task = Task(task_id="lane", robot="r1", kind="sweep", lanes=((0.2, 0.3, 1.3, 0.3),))
+        run = drive(sc, [task], seed=seed, max_ticks=900, record=True)
+        assert not run.collisions(), f"seed {seed}: {run.collisions()}; events {run.events['r1'][-6:]}"
+        # it drove the lane up to the obstacle (the lane's rest goes back to the coordinator as a gap)
+        contact_x = 0.9 - math.sqrt((radius + 0.06) ** 2 - (0.05 + radius) ** 2)
+        far = max(tr["r1"][0] for tr in run.truth)
+        assert far > contact_x - 0.25, f"seed {seed}: it stopped at x = {far:.3f}; {run.events['r1'][-6:]}"
+
+
 # ----------------------------------------------------------------------------------------------------------
 # mine fields: no run-over of a mine the agent had detected, across 50 seeded runs
 
@@ -460,6 +493,25 @@ def test_a_mine_found_turning_on_the_spot_is_turned_over_again_with_the_body_sta
         assert drift < 0.003, f"seed {seed}: the body moved {drift:.4f} m during the turns"
         seen_again += len(metal) > 1
     assert seen_again >= 6
+
+
+@pytest.mark.parametrize("last_u", [0.0, 0.06])
+def test_metal_found_as_the_body_starts_forward_from_a_turn_is_backed_off_from(last_u):
+    """The odometry says "turning on the spot" in the first tick of a forward command after a turn (the motors'
+    dead time): the body is about to move on, so the robot backs off rather than turning over the mine with the
+    body standing (which let it coast over the mine it had just found). A true turn on the spot still turns."""
+    sc = scenario(TURN_MINE)
+    task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.3, 0.27, 0.3, 0.6),))
+    a = drive(sc, [task], seed=0, max_ticks=1).agents["r1"]
+    a.odom.u_mps, a.odom.w_radps = 0.0, 1.2
+    a._last_u = last_u
+    a.metal_prev = False
+    events: list[str] = []
+    tel = Telemetry(robot="r1", tick=2, stamp_s=0.2, wheel_l_radps=0.0, wheel_r_radps=0.0, metal=True)
+    assert a._metal(tel, [], events)
+    turned = "turning over the mine at" in " ".join(events)
+    assert turned == (last_u == 0.0), events
+    assert (a.backoff is None) == turned, (a.backoff, events)
 
 
 # ----------------------------------------------------------------------------------------------------------
