@@ -80,7 +80,8 @@ UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its
 OWN_REPORT_MERGE_M = 0.05
 RANGE_GRID_ACCEPT_M = 0.26  # a cell of the range grid with an object's evidence is mapped this near the body
 SONAR_DISC_M = 0.006  # such a cell's disc in the planning grid (its own cell; the inflation does the rest)
-RANGE_GRID_MAX_TURN_RADPS = 0.5  # readings taken turning faster than this do not go into the range grid
+RANGE_GRID_MAX_TURN_RADPS = 0.2  # readings go into the range grid only driving nearly straight,
+RANGE_GRID_MIN_SPEED_MPS = 0.02  # toward what the cone faces
 VERDICT_WAIT_S = 5.0  # after a look from a box, how long the robot stands waiting for the map's verdict on it
 
 
@@ -270,6 +271,7 @@ class AgentCore:
         self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
         self.range_grid = RangeGrid(scenario.field.bounds, scenario.field.cell, profile.range_cone_rad)
+        self._range_rebuilt_tick = -10**9
         self.wait_ticks = 0
         self._last_u = 0.0
         self._prog_ref: tuple[float, float, float] | None = None
@@ -346,8 +348,14 @@ class AgentCore:
                               within_m: float = 0.03) -> None:
         """The planning grid without the discs of this radius within `within_m` of these points (a silent robot
         heard again, range-grid cells seen empty)."""
+        exact = {(round(x, 6), round(y, 6)) for x, y in points} if within_m < 1e-5 else None
+
         def lifted(s) -> bool:
-            return _is_disc(s, radius_m) and any(math.hypot(s.x - x, s.y - y) <= within_m for x, y in points)
+            if not _is_disc(s, radius_m):
+                return False
+            if exact is not None:
+                return (round(s.x, 6), round(s.y, 6)) in exact
+            return any(math.hypot(s.x - x, s.y - y) <= within_m for x, y in points)
 
         kept = [s for s in self.grid.shapes if not lifted(s)]
         g = OccupancyGrid.from_shapes(self.scenario.field.bounds, self.grid.cell_m, kept, self.grid.inflation_m,
@@ -1246,14 +1254,17 @@ class AgentCore:
         o = self.odom
         p = self.profile
         if abs(o.w_radps) > RANGE_GRID_MAX_TURN_RADPS:
-            return False  # turning fast: the reading's moment and the pose's part by degrees
+            # the wedge must move along its axis: turning, it lays each echo's arc across ground the next
+            # wedges leave behind unswept (rings of false cells on a trial field), and standing, every reading
+            # lays the same arc again
+            return False
         x0, y0, x1, y1 = self.scenario.field.bounds
         rg = self.range_grid
         rg.clear_disc(o.x, o.y, p.body_radius_m - 0.01)  # where the body is, nothing is
         for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
-            if abs(math.cos(mount)) < 0.9 or math.cos(mount) * o.u_mps < -0.01:
+            if abs(math.cos(mount)) < 0.9 or math.cos(mount) * o.u_mps < RANGE_GRID_MIN_SPEED_MPS:
                 continue  # the side cones (a body turning on the spot or driving on never meets what they see),
-                # and the cone facing away from the motion
+                # and a cone not moving toward what it sees
             ang = o.phi + mount
             sx, sy = o.x + p.body_radius_m * math.cos(ang), o.y + p.body_radius_m * math.sin(ang)
             if 0.0 < r <= rg.use_m:
@@ -1265,7 +1276,18 @@ class AgentCore:
                     continue
             rg.update(sx, sy, ang, r)
         changed = False
-        for cx, cy in rg.accept_near(o.x, o.y, p.body_radius_m + RANGE_GRID_ACCEPT_M):
+        # only what the body would touch on its way: the centre's path over the next stretch (the robot's own
+        # place on a turn or a look), within a body radius and the plan margin; the rest waits until a path
+        # comes near it (each mapped cell makes a replan, and many of the arcs' ghosts lie off the way)
+        leg = self.legs[0] if self.legs else None
+        tr = leg.track if leg is not None else None
+        corridor = np.array([[o.x, o.y]])
+        if tr is not None and tr.length_m > 1e-6:
+            s = np.arange(leg.progress_m, min(leg.progress_m + RANGE_GRID_ACCEPT_M + p.body_radius_m,
+                                              tr.length_m) + 1e-9, 0.02)
+            corridor = np.vstack((corridor, self._centres(tr, s)))
+        for cx, cy in rg.accept_near(o.x, o.y, p.body_radius_m + RANGE_GRID_ACCEPT_M, corridor,
+                                     p.body_radius_m + p.plan_margin_m):
             cx, cy = float(cx), float(cy)
             if not (x0 + 0.01 < cx < x1 - 0.01 and y0 + 0.01 < cy < y1 - 0.01):
                 continue
@@ -1275,9 +1297,10 @@ class AgentCore:
                 continue
             self.grid.add_disc(cx, cy, SONAR_DISC_M)
             changed = True
-        if rg.revoked:
+        if rg.revoked and self.tick - self._range_rebuilt_tick >= 10:  # a rebuild at most once a second
             self._rebuild_grid_without(rg.revoked, SONAR_DISC_M, within_m=1e-6)
             rg.revoked = []
+            self._range_rebuilt_tick = self.tick
             changed = True
         return changed
 

@@ -103,15 +103,21 @@ class RangeGrid:
             self.revoked.extend(zip((self.x0 + (cc + c0 + 0.5) * self.cell).tolist(),
                                     (self.y0 + (rr + r0 + 0.5) * self.cell).tolist(), strict=True))
 
-    def accept_near(self, x: float, y: float, radius_m: float) -> np.ndarray:
+    def accept_near(self, x: float, y: float, radius_m: float, corridor: np.ndarray | None = None,
+                    corridor_m: float = 0.0) -> np.ndarray:
         """The centres (k, 2) of the cells with an object's evidence within `radius_m` of (x, y) not taken
-        before: they are obstacles now (each is taken once)."""
+        before, and with `corridor` (points (n, 2)) within `corridor_m` of one of its points: they are obstacles
+        now (each is taken once; the others stay pending)."""
         if not self.pending:
             return np.empty((0, 2))
         idx = np.fromiter(self.pending, dtype=np.int64, count=len(self.pending))
         cx = self.x0 + (idx % self.cols + 0.5) * self.cell
         cy = self.y0 + (idx // self.cols + 0.5) * self.cell
         near = np.hypot(cx - x, cy - y) <= radius_m
+        if corridor is not None and near.any():
+            k = np.nonzero(near)[0]
+            d2 = (cx[k, None] - corridor[None, :, 0]) ** 2 + (cy[k, None] - corridor[None, :, 1]) ** 2
+            near[k[d2.min(axis=1) > corridor_m * corridor_m]] = False
         if not near.any():
             return np.empty((0, 2))
         taken = idx[near]
