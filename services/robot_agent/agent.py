@@ -1243,9 +1243,9 @@ class AgentCore:
             self.grid.add_disc(ox, oy, p.obstacle_sample_radius_m)
             detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
             changed = True
-        return self._range_evidence(tel, detections) or changed
+        return self._range_evidence(tel) or changed
 
-    def _range_evidence(self, tel: Telemetry, detections: list[NewDetection]) -> bool:
+    def _range_evidence(self, tel: Telemetry) -> bool:
         """The front and rear cones' readings, near and far, into the log-odds range grid (sonar.py). The cells
         it takes for obstacles near the body go into the planning grid, and out again if later readings or the
         body's own passage show them empty. They are not reported: one straight approach cannot tell an object
@@ -1298,7 +1298,10 @@ class AgentCore:
             self.grid.add_disc(cx, cy, SONAR_DISC_M)
             changed = True
         if rg.revoked and self.tick - self._range_rebuilt_tick >= 10:  # a rebuild at most once a second
-            self._rebuild_grid_without(rg.revoked, SONAR_DISC_M, within_m=1e-6)
+            # a cell seen empty and taken again since (new echoes) keeps its disc
+            gone = [q for q in rg.revoked if not rg.is_accepted(*q)]
+            if gone:
+                self._rebuild_grid_without(gone, SONAR_DISC_M, within_m=1e-6)
             rg.revoked = []
             self._range_rebuilt_tick = self.tick
             changed = True

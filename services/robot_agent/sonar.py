@@ -146,6 +146,11 @@ class RangeGrid:
             self.pending.difference_update(((rr + r0) * self.cols + (cc + c0)).tolist())
         self._revoke(r0, c0, inside)
 
+    def is_accepted(self, x: float, y: float) -> bool:
+        """Whether the cell holding (x, y) is taken for an obstacle now."""
+        col, row = int((x - self.x0) / self.cell), int((y - self.y0) / self.cell)
+        return 0 <= row < self.rows and 0 <= col < self.cols and bool(self.accepted[row, col])
+
     def nearby_evidence(self, x: float, y: float, radius_m: float) -> float:
         """The most evidence for an object within `radius_m` of (x, y) (for tests and the viewer)."""
         c = self.cell
