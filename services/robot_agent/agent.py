@@ -1223,6 +1223,7 @@ class AgentCore:
         o = self.odom
         p = self.profile
         changed = False
+        x0, y0, x1, y1 = self.scenario.field.bounds
         for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
             if not (p.range_min_m <= r <= p.obstacle_report_range_m):
                 continue
@@ -1230,8 +1231,12 @@ class AgentCore:
             # the sensor sits on the body's rim
             dist = p.body_radius_m + r + p.obstacle_sample_radius_m
             ox, oy = o.x + dist * math.cos(ang), o.y + dist * math.sin(ang)
-            if not self._may_be_unknown_obstacle(ox, oy):
+            if not (x0 + 0.01 < ox < x1 - 0.01 and y0 + 0.01 < oy < y1 - 0.01):
                 continue
+            if any(math.hypot(ox - rx, oy - ry) < self._robot_reach(st) for rx, ry, _, st in self.others.values()):
+                continue
+            if any(float(s.distance(ox, oy)) < 0.06 for s in self.known_shapes):
+                continue  # a known obstacle seen again (the cone's echo may come from off its axis)
             r_c, c_c = self.grid.world_to_cell(ox, oy)
             if self.grid.in_bounds_cell(r_c, c_c) and self.grid.occupied[int(r_c), int(c_c)]:
                 continue
@@ -1253,6 +1258,7 @@ class AgentCore:
             # wedges leave behind unswept (rings of false cells on a trial field), and standing, every reading
             # lays the same arc again
             return False
+        x0, y0, x1, y1 = self.scenario.field.bounds
         rg = self.range_grid
         rg.clear_disc(o.x, o.y, p.body_radius_m - 0.01)  # where the body is, nothing is
         for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
@@ -1273,17 +1279,21 @@ class AgentCore:
         # only what the body would touch on its way: the centre's path over the next stretch (the robot's own
         # place on a turn or a look), within a body radius and the plan margin; the rest waits until a path
         # comes near it (each mapped cell makes a replan, and many of the arcs' ghosts lie off the way)
-        leg = self.legs[0] if self.legs and rg.pending else None
+        leg = self.legs[0] if self.legs else None
         tr = leg.track if leg is not None else None
         corridor = np.array([[o.x, o.y]])
-        if leg is not None and tr is not None and tr.length_m > 1e-6:
+        if tr is not None and tr.length_m > 1e-6:
             s = np.arange(leg.progress_m, min(leg.progress_m + RANGE_GRID_ACCEPT_M + p.body_radius_m,
                                               tr.length_m) + 1e-9, 0.02)
             corridor = np.vstack((corridor, self._centres(tr, s)))
         for cx, cy in rg.accept_near(o.x, o.y, p.body_radius_m + RANGE_GRID_ACCEPT_M, corridor,
                                      p.body_radius_m + p.plan_margin_m):
             cx, cy = float(cx), float(cy)
-            if not self._may_be_unknown_obstacle(cx, cy):
+            if not (x0 + 0.01 < cx < x1 - 0.01 and y0 + 0.01 < cy < y1 - 0.01):
+                continue
+            if any(math.hypot(cx - rx, cy - ry) < self._robot_reach(st) for rx, ry, _, st in self.others.values()):
+                continue
+            if any(float(s.distance(cx, cy)) < 0.06 for s in self.known_shapes):
                 continue
             self.grid.add_disc(cx, cy, SONAR_DISC_M)
             changed = True
@@ -1296,16 +1306,6 @@ class AgentCore:
             self._range_rebuilt_tick = self.tick
             changed = True
         return changed
-
-    def _may_be_unknown_obstacle(self, x: float, y: float) -> bool:
-        """Whether an echo's place may be an obstacle not known yet: inside the field (not its edge), not where
-        another robot may be, and not on a known obstacle (the cone's echo may come from off its axis)."""
-        x0, y0, x1, y1 = self.scenario.field.bounds
-        if not (x0 + 0.01 < x < x1 - 0.01 and y0 + 0.01 < y < y1 - 0.01):
-            return False
-        if any(math.hypot(x - rx, y - ry) < self._robot_reach(st) for rx, ry, _, st in self.others.values()):
-            return False
-        return not any(float(s.distance(x, y)) < 0.06 for s in self.known_shapes)
 
     def _robot_reach(self, stamp_s: float) -> float:
         """How far from another robot's last pose (of `stamp_s`) a range reading may be that robot: its body

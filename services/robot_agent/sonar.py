@@ -7,9 +7,9 @@ object; many readings can. Every reading raises the arc's cells and lowers the w
 reading with no echo lowers the whole wedge out to `use_m`. A cell an object really fills stays on the arcs of
 the readings that see it and is never inside a wedge short of an echo (the echo is the nearest point in the
 wedge), while the arc's other cells are swept free by a later reading. A cell is taken for an obstacle once its
-evidence passes `THRESHOLD` and the robot has come near it (`accept_near`; the agent says how near): a false arc
-cell ahead travels with the robot while the object stays in the wedge and is carved free when the object leaves
-it, before the robot has come that near.
+evidence passes `threshold` and the sensor has come within `accept_m` of it: a false arc cell ahead travels with
+the robot while the object stays in the wedge and is carved free when the object leaves it, before the robot
+has come that near.
 
 Why: the front cone holds an object at the body's shoulder (inside its half-width but 5 cm off the axis) only
 beyond 0.40 m, and the on-axis rule (readings within 0.2 m) never saw such an object until the body hit it.
@@ -152,7 +152,7 @@ class RangeGrid:
         return 0 <= row < self.rows and 0 <= col < self.cols and bool(self.accepted[row, col])
 
     def nearby_evidence(self, x: float, y: float, radius_m: float) -> float:
-        """The most evidence for an object within `radius_m` of (x, y) (for tests)."""
+        """The most evidence for an object within `radius_m` of (x, y) (for tests and the viewer)."""
         c = self.cell
         k = int(math.ceil(radius_m / c))
         col, row = int((x - self.x0) / c), int((y - self.y0) / c)
