@@ -695,6 +695,30 @@ class Mission:
         self._event("gaps", f"coverage {self.cov.coverage():.3f}: {len(pkgs)} gap packages", "")
         return True
 
+    def _gaps_at_target(self) -> None:
+        """Gap work is there to bring coverage up to the mission's target: once it is there, what is left of
+        it (open gap packages, and the gap tasks robots are on) is dropped, and those robots park, so the
+        mission ends. (On trial field-3 coverage passed 0.99 at 717 s and the gap packages of the same round,
+        handed out at 765 and 861 s with coverage at 0.995, kept one robot sweeping to 940 s.) Gap rounds
+        begin only when every package of the plan is done, so after the first one every package left is a gap
+        package or a piece of one."""
+        if (self.kind != "sweep" or self.gap_rounds == 0 or not self.alloc.remaining()
+                or self.cov.coverage() < self.scenario.mission.coverage_target):
+            return
+        left = [k for k, st in self.alloc.state.items() if st in ("open", "assigned")]
+        for k in left:
+            self.alloc.state[k] = "dropped"
+            self.alloc.owner.pop(k, None)
+            self.store.set_package(k, "dropped", None)
+        self._event("gaps_done", f"coverage {self.cov.coverage():.3f} reached the target: the {len(left)} gap "
+                    "packages left are not needed", "")
+        for rs in self.robots.values():
+            if rs.task is not None and rs.task.kind == "sweep":
+                self.store.set_task_state(rs.task.task_id, "dropped", self.stamp_s)
+                self.package_of_task.pop(rs.task.task_id, None)
+                rs.task, rs.parked = None, False
+                self._give_work(rs)  # a look left to take, or parking
+
     # -- the periodic tick ------------------------------------------------------------------------------------
     def _heartbeats(self, wall_s: float) -> None:
         """Poses are the robots' heartbeat, besides their tokens: across the netns hosts (a mesh of four routers,
@@ -729,6 +753,7 @@ class Mission:
         if self.done:
             return resend
         self._assign_idle()
+        self._gaps_at_target()
         working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
         if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
             gaps = None if self._waiting_for_lost() else self._gap_work(wall_s)

@@ -330,3 +330,32 @@ def test_a_package_one_robot_could_not_sweep_goes_to_another_and_is_never_counte
     m.on_status(Status(robot="r2", stamp_s=3.0, state="done", task_id=r2.task.task_id, task_state="failed"))
     assert m.alloc.state[pid] == "dropped"
     assert any(e.kind == "package_unreachable" for e in m.drain().events)
+
+
+def test_gap_work_left_when_coverage_reaches_the_target_is_dropped_and_the_mission_ends(tmp_path):
+    """Gap rounds are there to bring coverage up to the mission's target. Once it is there, the gap packages
+    still open and the gap tasks robots are on are dropped and the robots park: the mission ends. (They used
+    to be swept to the last: on trial field-3 one robot swept on from 717 to 940 s with coverage past 0.99.)"""
+    m = _started(tmp_path)
+    for pid in list(m.alloc.packages):  # every package of the plan swept
+        m.alloc.state[pid] = "done"
+        m.alloc.owner.pop(pid, None)
+        m.store.set_package(pid, "done", None)
+    for rs in m.robots.values():
+        rs.task = None
+    m.cov.swept[:] = True
+    m.cov.swept[20:40, :] = False  # a band the lanes missed
+    m.tick(1.0)
+    assert m.gap_rounds == 1 and not m.done
+    gap_tasks = {r: rs.task.task_id for r, rs in m.robots.items() if rs.task is not None and rs.task.kind == "sweep"}
+    assert gap_tasks, "no gap work was handed out"
+    m.cov.swept[20:40, :] = True  # swept (by the gap lanes, say) before the gap packages are all done
+    m.tick(2.0)
+    assert m.alloc.remaining() == 0
+    assert all(rs.task is None or rs.task.kind == "home" for rs in m.robots.values())
+    events = [e.kind for e in m.drain().events]
+    assert m.done and "gaps_done" in events, events[-5:]
+    m.checkpoint()
+    m.store.close()
+    again = Mission(m.scenario, Store(tmp_path / "m.sqlite"))
+    assert again.done and again.alloc.remaining() == 0
