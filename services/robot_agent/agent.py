@@ -51,7 +51,7 @@ class Leg:
     aligned: bool = False
     replans: int = 0
     replan_xy: tuple[float, float] | None = None  # where the body was at the last replan
-    fast: bool | None = None  # the rest of the leg is over swept ground: full speed
+    swept_until_m: float | None = None  # how far along its path the leg is over swept ground (inf: all of it)
     hops: deque | None = None  # a straight-hop transit: the hops still to go, each (h path, heading)
     full_path: np.ndarray | None = None  # the whole planned path of h (for the viewer)
     own_look: bool = False  # a leg of the second look the robot takes at a mine it has just found
@@ -66,6 +66,11 @@ def _is_disc(shape, radius_m: float) -> bool:
 
 
 TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
+# a transit goes at the swept speed until h is this short of the first point of its path not over swept ground
+# (h or the body behind it): what slowing from that speed to the side-lead speed takes (its stopping time at
+# 0.12 m/s is 2.7 cm) and the 1 cm the path is sampled at
+SWEPT_LEAD_M = 0.05
+SWEPT_DRIFT_MARGIN_M = 0.003  # the odometry's drift over ten ticks at that speed (0.0025 m), rounded up
 GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground ahead is checked
 MIN_LANE_PREFIX_M = 0.05  # a lane's free part before a blocked one is driven as a lane if at least this long
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
@@ -262,8 +267,16 @@ class AgentCore:
             r.id: (r.start[0], r.start[1], r.start[2], -1e9) for r in scenario.robots if r.id != spec.id
         }
         # the ground this robot's own detector has swept (cells of the planning grid): transits entirely over it
-        # may go at full speed (SPEC section 5)
-        self.swept = np.zeros(self.grid.occupied.shape, dtype=bool)
+        # may go at full speed (SPEC section 5). Kept as a credit per cell: how far inside the footprint its
+        # centre lay, plus the odometry's drift allowance at that moment (drift per metre times the distance
+        # travelled then); a cell counts as swept while its credit covers the drift allowance now, that is while
+        # the footprint's margin there exceeds the odometry's error relative to when it was swept (`swept`)
+        self.swept_credit = np.full(self.grid.occupied.shape, -np.inf)
+        # offsets (x, y) of the cell centres round a footprint's cell, for `_mark_swept`
+        self._stencil_k = int(math.ceil(profile.detector_radius_m / self.grid.cell_m)) + 1
+        span = np.arange(-self._stencil_k, self._stencil_k + 1) * self.grid.cell_m
+        self._stencil = (np.broadcast_to(span[None, :], (len(span), len(span))),
+                         np.broadcast_to(span[:, None], (len(span), len(span))))
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.others_v: dict[str, tuple[float, float]] = {}  # each other robot's velocity, from its last two poses
         # robots silent for silent_robot_s (agent dead, link cut): planned round where they stop, since a stopped
@@ -901,7 +914,7 @@ class AgentCore:
                 return None
             lead.append(cell)
             r0, c0 = g.cell_of(*cell)
-        visited = self.swept.copy()
+        visited = self.swept
         if self.trail:
             tr = np.asarray(self.trail, dtype=float)
             rr, cc = g.world_to_cell(tr[:, 0], tr[:, 1])
@@ -1075,7 +1088,7 @@ class AgentCore:
         leg.progress_m = 0.0
         leg.aligned = False
         leg.start_heading = heading
-        leg.fast = None
+        leg.swept_until_m = None
         leg.end_heading = math.atan2(leg.approach[1], leg.approach[0]) if not leg.hops and leg.approach else None
 
     def _plan_hops(self, leg: Leg, events: list[str]) -> list[tuple[np.ndarray, float]] | None:
@@ -1653,7 +1666,8 @@ class AgentCore:
             leg = self.legs.popleft()
             if self.task is not None and self.task.kind in ("navigate", "explore", "home") and not self.legs:
                 self.gave_up = True  # the goal's own leg: the goal is not reached
-            # a lane's own transit failing means the lane cannot be reached: drop it too
+            # a lane's own transit failing means the lane cannot be reached: drop it too (one whose start lies
+            # on a keep-out too: started past it, a fault run's robot was boxed in there by the next detection)
             if leg.kind == "transit" and self.legs and self.legs[0].lane == leg.lane and leg.lane >= 0:
                 self.legs.popleft()
                 self.lanes_skipped += 1
@@ -1737,14 +1751,19 @@ class AgentCore:
             if leg.kind != "transit":
                 speed = leg.speed_mps
             else:
-                if leg.fast is None or (self.tick % 10 == 0):
-                    leg.fast = self._over_swept(leg)
+                if leg.swept_until_m is None or (self.tick % 10 == 0):
+                    leg.swept_until_m = self._swept_until(leg)
                 # over ground not swept, a mine can enter the footprint from its side (the ground beside a
                 # transit was not swept as a neighbouring lane's is): the side-lead speed. Over swept ground,
                 # the mine-safe speed, not the controller's full speed: one pass misses 1 mine in 10, and a
                 # detection on the transit must still stop the body short of it (two run-overs in 50 runs of
                 # tests/unit/test_agent_core.py came from transits at 0.2 m/s over a mine the lane had missed)
-                speed = self.safe_speed if leg.fast else min(leg.speed_mps, self.side_safe_speed)
+                # a straight hop slows down short of ground not swept; a curve (a planner's path) goes at the
+                # side-lead speed unless all the rest of it is over swept ground: turning, the body's rim can
+                # sweep onto a mine as soon as the footprint's rim does (an explore run was so run over)
+                ahead = SWEPT_LEAD_M if leg.hops is not None else math.inf
+                fast = leg.progress_m + ahead < leg.swept_until_m
+                speed = self.safe_speed if fast else min(leg.speed_mps, self.side_safe_speed)
             speed = min(speed, self._ramp_down(leg))
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=speed, tolerance_m=tol)
@@ -1809,28 +1828,41 @@ class AgentCore:
             return
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
 
-    def _disc_cells(self, x: float, y: float, radius_m: float):
-        """The grid's cells round (x, y): (rows, cols, inside), inside[i, j] for the cell centres within
-        `radius_m`; None off the grid. Cells off the grid (beyond the field) are not in it."""
-        g = self.grid
-        r0, c0 = g.cell_of(x, y)
-        k = int(math.ceil(radius_m / g.cell_m)) + 1
-        rows = np.arange(max(r0 - k, 0), min(r0 + k + 1, g.rows))
-        cols = np.arange(max(c0 - k, 0), min(c0 + k + 1, g.cols))
-        if not len(rows) or not len(cols):
-            return None
-        cx, cy = g.cell_to_world(rows[:, None], cols[None, :])
-        return rows, cols, (cx - x) ** 2 + (cy - y) ** 2 <= radius_m * radius_m
+    @property
+    def swept(self) -> np.ndarray:
+        """The cells of the planning grid its detector has swept, with the odometry's drift since."""
+        return self.swept_credit >= self._drift_allowance()
+
+    def _drift_allowance(self) -> float:
+        return self.profile.odometry_drift_per_m * self.odom.distance_m
 
     def _mark_swept(self) -> None:
-        """Mark the detector's footprint at h (shrunk by the odometry's uncertainty) as swept; with a swing,
-        the footprint and the body's disc as ground the body may go on (`ground`)."""
+        """Credit the cells under the detector's footprint at h (their centres' depth inside it, plus the drift
+        allowance now: `swept_credit`); with a swing, the footprint and the body's disc as ground the body may
+        go on (`ground`).
+
+        What makes ground swept is where the robot is relative to where its detector was, and the odometry's
+        error between two poses is the drift between them: the footprint shrunk by the odometry's whole
+        uncertainty since the start (as it was) counted nothing as swept once the robot had travelled 12 m
+        (0.002 per metre against a 2.5 cm footprint radius), and every transit after that crawled at the
+        side-lead speed over ground it had swept itself."""
         hx, hy = self.odom.h
         p = self.profile
-        r = p.detector_radius_m - min(self.odom.sigma_m, p.detector_radius_m)
-        if r > 0 and (cells := self._disc_cells(hx, hy, r)) is not None:
-            rows, cols, inside = cells
-            self.swept[np.ix_(rows, cols)] |= inside
+        g = self.grid
+        r_m = p.detector_radius_m
+        r0, c0 = g.cell_of(hx, hy)
+        k = self._stencil_k
+        ra, rb = max(r0 - k, 0), min(r0 + k + 1, g.rows)
+        ca, cb = max(c0 - k, 0), min(c0 + k + 1, g.cols)
+        if ra < rb and ca < cb:
+            # the stencil's cell centres about (r0, c0), cut to the grid (every tick: a few small numpy operations)
+            ox, oy = self._stencil[0][ra - r0 + k : rb - r0 + k, ca - c0 + k : cb - c0 + k], \
+                self._stencil[1][ra - r0 + k : rb - r0 + k, ca - c0 + k : cb - c0 + k]
+            dx = ox + (g.origin_m[0] + (c0 + 0.5) * g.cell_m - hx)
+            dy = oy + (g.origin_m[1] + (r0 + 0.5) * g.cell_m - hy)
+            depth = r_m - np.sqrt(dx * dx + dy * dy)
+            sub = self.swept_credit[ra:rb, ca:cb]
+            np.maximum(sub, np.where(depth >= 0.0, depth + self._drift_allowance(), -np.inf), out=sub)
         if p.swing_rad <= 0.0:
             return
         self.ground.mark(hx, hy, p.detector_radius_m)
@@ -1901,16 +1933,31 @@ class AgentCore:
             self.swing.pop(0)
         return 0.0
 
-    def _over_swept(self, leg: Leg) -> bool:
-        """Does the rest of this leg's path (h and the body behind it) lie over ground already swept?"""
+    def _swept_until(self, leg: Leg) -> float:
+        """How far along its path (h's arc length) the leg lies over ground already swept, h and the body
+        behind it (inf: to its end). A transit that ends on ground not swept, a package's first lane say, goes
+        at the swept speed up to `SWEPT_LEAD_M` short of it (it went at the side-lead speed all the way)."""
         tr = leg.track
         if tr is None:
-            return False
+            return leg.progress_m
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
         pts = np.vstack([np.column_stack(_locate_many(tr, s)[:2]), self._centres(tr, s)])
         r, c = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
         ok = self.grid.in_bounds_cell(r, c)
-        return bool(ok.all() and self.swept[r, c].all())
+        # a margin for the drift until the next look (ten ticks at the swept speed: 2.5 mm)
+        need = self._drift_allowance() + SWEPT_DRIFT_MARGIN_M
+        ok[ok] = self.swept_credit[r[ok], c[ok]] >= need
+        if self.mines:
+            # ground swept beside a mine found there is no ground to hurry over: a found mine lies up to its
+            # keep-out off where it was reported (a transit at the swept speed on from a back-off ran its body
+            # over a mine found 2.3 cm from where it was)
+            p = self.profile
+            near = p.body_radius_m + p.keepout_radius_m + p.detector_radius_m
+            m = np.asarray(self.mines, dtype=float).reshape(-1, 2)
+            d2 = ((pts[:, None, :] - m[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+            ok &= d2 > near * near
+        ok = ok[: len(s)] & ok[len(s):]
+        return math.inf if ok.all() else float(s[int(np.argmin(ok))])
 
     def _catch_up(self, leg: Leg) -> float:
         """The desired point waits for h; when h has got ahead of it along the path (an overshoot), move it

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -17,7 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_agent.agent import AgentCore, _densify
+from services.robot_agent.agent import AgentCore, Leg, _densify
+from services.robot_agent.control.path_following import PathTrack
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
@@ -456,6 +458,66 @@ def test_a_lane_past_a_known_mine_is_swept_as_a_lane_up_to_the_keep_out_and_beyo
     r, c = a.grid.world_to_cell(xs, np.full_like(xs, 0.2))
     assert a.swept[r, c].all(), "the lane's free part before the keep-out is not all swept"
 
+
+
+@pytest.mark.parametrize(("travelled_m", "second_x"), [(0.0, 0.2), (20.0, 0.4)])
+def test_a_transit_back_over_the_robots_own_lane_goes_at_the_swept_speed(travelled_m, second_x):
+    """A lane, then a transit back along it to a second lane's start: the transit is over ground the robot's
+    own detector has just swept, so it goes at the mine-safe speed, not the side-lead speed.
+
+    - Second lane at 0.2 m: the transit ends with h beyond the first lane's start (it turns on the spot into
+      the second lane there), on ground not swept; it used to go at the side-lead speed all the way, since
+      not all of its path was over swept ground.
+    - After 20 m of travel: the odometry's uncertainty (4 cm) is more than the footprint's radius (2.5 cm).
+      The footprint used to be shrunk by all of it, so nothing counted as swept any more and every transit
+      crawled. What matters is the drift between sweeping the ground and coming back over it: under a metre."""
+    sc = scenario(ONE_MINE % (0.85, 0.03))  # the mine in a far corner, off the lanes
+    task = Task(task_id="sweep", robot="r1", kind="sweep",
+                lanes=((0.15, 0.2, 0.75, 0.2), (second_x, 0.2, second_x + 0.1, 0.2)))
+    back: list[float] = []
+
+    def on_tick(tick: int, run: Run) -> None:
+        a = run.agents["r1"]
+        if tick == 0:
+            a.odom.distance_m = travelled_m  # as if it came from far into its mission
+        hx = a.odom.h[0]
+        if a.lanes_done >= 1 and a.legs and a.legs[0].kind == "transit" and second_x + 0.15 <= hx <= 0.6:
+            back.append(a._last_u)
+
+    run = drive(sc, [task], seed=0, max_ticks=1500, on_tick=on_tick)
+    a = run.agents["r1"]
+    assert a.state != "moving" and a.lanes_done == 2, (a.state, a.lanes_done, run.events["r1"][-5:])
+    assert not run.sim.contacts(), run.sim.contacts()
+    assert back, "no transit back along the lane"
+    assert max(back) > a.side_safe_speed + 0.03, (max(back), a.side_safe_speed, a.safe_speed)
+    assert max(back) <= a.safe_speed + 1e-9
+
+
+def test_a_hop_over_swept_ground_slows_down_short_of_unswept_ground_and_beside_a_known_mine():
+    """The swept speed holds along a straight hop up to SWEPT_LEAD_M short of the first point of its path (h or
+    the body behind it) not over swept ground, and never within a body radius, a keep-out and a footprint
+    radius of a known mine: a found mine lies up to its keep-out off where it was reported (a transit at the
+    swept speed on from a back-off ran its body over one found 2.3 cm from it, in one of 24 seeds of the
+    fault runs' field)."""
+    sc = scenario(ONE_MINE % (0.85, 0.03))
+    a = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    for x in np.arange(0.1, 0.6, 0.005):  # h swept along y = 0.2 from 0.17 to 0.67
+        a.odom.x, a.odom.y, a.odom.phi = float(x), 0.2, 0.0
+        a._mark_swept()
+    a.odom.x = 0.55
+    hop = Leg("transit", (0.3, 0.2))
+    hop.hops = deque()
+    hop.track = PathTrack.from_points(np.array([[0.6, 0.2], [0.3, 0.2]]))  # h back along it, the body behind
+    assert a._swept_until(hop) == math.inf
+    long_hop = Leg("transit", (0.1, 0.2))
+    long_hop.track = PathTrack.from_points(np.array([[0.6, 0.2], [0.1, 0.2]]))  # on past the swept ground
+    until = a._swept_until(long_hop)
+    edge = 0.17 - a.profile.detector_radius_m  # where h leaves the swept ground
+    assert abs(until - (0.6 - edge)) <= 0.015, (until, 0.6 - edge)
+    a.on_known_mine(0.4, 0.3)  # 10 cm beside the hop's line
+    near = a.profile.body_radius_m + a.profile.keepout_radius_m + a.profile.detector_radius_m
+    first = 0.6 - (0.4 + math.sqrt(near**2 - 0.1**2))  # where h first comes within `near` of it
+    assert abs(a._swept_until(hop) - first) <= 0.011, (a._swept_until(hop), first)
 
 TURN_MINE = """
 name = "turn-mine"
