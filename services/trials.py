@@ -32,6 +32,7 @@ class Trial:
     height_m: float | None = None
     scenario: str | None = None  # a scenario file instead of a random field (robots, mines, obstacles unused)
     profile: str = "thesis-robot"  # every robot's (shared/profiles): "thesis-robot-swing" sweeps swinging
+    lane_overlap: float | None = None  # the mission's (metres; None: the scenario's default, 0.005)
 
     def __post_init__(self) -> None:
         load_profile(self.profile)  # an unknown name fails here, not in a worker
@@ -39,9 +40,12 @@ class Trial:
     @property
     def name(self) -> str:
         if self.scenario:
-            return f"{self.scenario.rsplit('/', 1)[-1].removesuffix('.toml')}-seed{self.seed}"
-        name = f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
-        return name if self.profile == "thesis-robot" else f"{name}-{self.profile.removeprefix('thesis-robot-')}"
+            name = f"{self.scenario.rsplit('/', 1)[-1].removesuffix('.toml')}-seed{self.seed}"
+        else:
+            name = f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
+            if self.profile != "thesis-robot":
+                name = f"{name}-{self.profile.removeprefix('thesis-robot-')}"
+        return name if self.lane_overlap is None else f"{name}-overlap{self.lane_overlap * 1000:g}mm"
 
 
 def trial_set(n: int = 10, *, first_seed: int = 1) -> list[Trial]:
@@ -76,6 +80,8 @@ def scenario_text(t: Trial) -> str:
                   f"goal = [{gx:.3f}, {gy:.3f}]", f'profile = "{t.profile}"']
     planner = "potential" if t.kind == "explore" else "astar"
     lines += ["[mission]", f'kind = "{t.kind}"', f'planner = "{planner}"']
+    if t.lane_overlap is not None:
+        lines.append(f"lane_overlap = {t.lane_overlap}")
     return "\n".join(lines) + "\n"
 
 
@@ -89,8 +95,10 @@ def trial_scenario(t: Trial) -> Scenario:
         if t.profile != "thesis-robot":
             sc = dataclasses.replace(sc, robots=tuple(dataclasses.replace(r, profile=t.profile) for r in sc.robots),
                                      profiles={})
-        return sc if t.kind == sc.mission.kind else dataclasses.replace(
-            sc, mission=dataclasses.replace(sc.mission, kind=t.kind))
+        mission = dataclasses.replace(sc.mission, kind=t.kind)
+        if t.lane_overlap is not None:
+            mission = dataclasses.replace(mission, lane_overlap=t.lane_overlap)
+        return dataclasses.replace(sc, mission=mission)
     return parse_scenario(tomllib.loads(scenario_text(t)), source=f"<trial {t.name}>")
 
 
@@ -104,7 +112,7 @@ def run_trial(t: Trial) -> dict:
     doc = score(sc, res.state, res.truth, res.map, wall_time_s=res.wall_time_s, completed=res.state.done)
     doc["mines_run_over_known"] = res.mines_run_over_known
     doc["trial"] = {"seed": t.seed, "robots": t.robots, "mines": t.mines, "obstacles": t.obstacles,
-                    "kind": t.kind, "profile": t.profile}
+                    "kind": t.kind, "profile": t.profile, "lane_overlap": sc.mission.lane_overlap}
     doc["free_area_m2"] = round(sc.resolved().free_area_m2(), 4)
     return doc
 
