@@ -48,6 +48,18 @@ def _fusion_case(side_m: float, n: int, rng: np.random.Generator) -> dict[str, A
     m = MineMap(bounds, 0.01, det)
     batch = _best_rate(lambda: m.add_readings(xs, ys, False), n)
     single = _best_rate(lambda: [m.add_miss(x, y) for x, y in zip(xs.tolist(), ys.tolist(), strict=True)], n)
+    # the mission's misses: one per pose, a whole pass for the cells that came under the footprint (readings
+    # 12 mm apart along a track, as a sweep's)
+    along = np.arange(n) * det.step_m
+    tx = 0.05 + along % (side_m - 0.1)
+    ty = 0.05 + (along // (side_m - 0.1) * 0.045) % (side_m - 0.1)
+    prev = tx - det.step_m
+
+    def passes() -> None:
+        for a, b, y in zip(prev.tolist(), tx.tolist(), ty.tolist(), strict=True):
+            m.add_miss_pass(a, y, b, y)
+
+    per_pass = _best_rate(passes, n)
     k = min(n, 2000)
     naive = _best_rate(lambda: _naive_fuse(m, xs[:k], ys[:k]), k, repeats=1)
     # Detection messages (idempotent hits) and the candidate refresh that follows them
@@ -63,6 +75,8 @@ def _fusion_case(side_m: float, n: int, rng: np.random.Generator) -> dict[str, A
             "readings": n,
             "batch_per_s": batch,
             "single_call_per_s": single,
+            "pass_call_per_s": per_pass,  # Mission's add_miss_pass, one per pose
+            "pass_vs_single": per_pass / single,
             "naive_per_s": naive,
             "batch_vs_naive": batch / naive,
             "single_vs_naive": single / naive,

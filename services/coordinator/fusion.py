@@ -6,10 +6,14 @@ probability pd per pass and raises false alarms at `false_alarm_per_m` per metre
 detector moved `step_m` is one of k = 2r / step readings of a pass over a point, so per reading
     pd_r = 1 - (1 - pd)^(step / 2r)          (k readings together detect with probability pd)
     pf_r = 1 - exp(-false_alarm_per_m * step)
-and every cell in the footprint gets log(pd_r / pf_r) on a hit, log((1 - pd_r) / (1 - pf_r)) on a miss.
+and every cell in the footprint gets log(pd_r / pf_r) on a hit (`add_detection`), log((1 - pd_r) / (1 - pf_r))
+on a miss (`add_miss`, `add_readings`). The mission's misses (`add_miss_pass`) count passes instead: a cell gets
+a whole pass's miss as it comes under the footprint, and nothing while it stays there, as the simulator's
+detector draws pd once per pass; a pass that reached a cell at the footprint's rim counts as one over its
+middle (with a share per reading, a false alarm's own looks, which stop short of it, left it a candidate).
 
-Channels, so no evidence counts twice: misses come from the pose stream (`add_miss`, lossy and frequent), hits
-come from Detection messages (`add_detection`, reliable, idempotent on (robot, seq)).
+Channels, so no evidence counts twice: misses come from the pose stream (`add_miss_pass`, lossy and frequent),
+hits come from Detection messages (`add_detection`, reliable, idempotent on (robot, seq)).
 
 Candidate lifecycle: cells above candidate_p cluster (scipy.ndimage.label) into a candidate at the weighted
 centroid; a candidate seen by one look needs a second look; it is confirmed when two looks hit it and its
@@ -146,6 +150,8 @@ class MineMap:
         off = np.arange(-k, k + 1)
         self._sti, self._stj = (a.ravel() for a in np.meshgrid(off, off, indexing="ij"))
         self._miss_cache: dict[float | None, float] = {}
+        pf_pass = 1.0 - math.exp(-detector.false_alarm_per_m * 2.0 * detector.radius_m)
+        self._miss_pass = math.log((1.0 - detector.pd) / (1.0 - pf_pass))
 
     # ---- readings -------------------------------------------------------------------------------------------
 
@@ -171,6 +177,32 @@ class MineMap:
             v = self._miss_cache[step_m] = self.detector.miss_logodds(step_m)
         if v != 0.0:
             self._apply_disc(x, y, v)
+
+    def add_miss_pass(self, x0: float, y0: float, x: float, y: float) -> int:
+        """h moved from (x0, y0) to (x, y) and read no metal: every cell that came under the footprint with this
+        reading (within r of (x, y), not of (x0, y0)) had a pass over it that saw nothing, and gets a whole
+        pass's miss, log((1 - pd) / (1 - pf)) with pf the false alarms' probability over the footprint's
+        length. That is the simulator's detector and SPEC 1's (the probability of detection is per pass: a mine
+        is seen or not as it comes under the footprint). The readings after that, while the cell stays under,
+        add nothing: a pass that reached a cell only at the footprint's rim counts as much as one over its
+        middle (with `add_miss`'s share per reading the last cells a half pass reaches got a fifth of a pass,
+        and a false alarm's looks left it a candidate). Returns the cells updated."""
+        v = self._miss_pass
+        r = self.detector.radius_m
+        c = self.cell_m
+        bx, by = self.bounds[0], self.bounds[1]
+        i0 = max(0, int((y - r - by) / c))
+        i1 = min(self.rows, int((y + r - by) / c) + 2)
+        j0 = max(0, int((x - r - bx) / c))
+        j1 = min(self.cols, int((x + r - bx) / c) + 2)
+        if i0 >= i1 or j0 >= j1:
+            return 0
+        r2 = r * r + 1e-12
+        dy, dx = self.yc[i0:i1] - y, self.xc[j0:j1] - x
+        dy0, dx0 = self.yc[i0:i1] - y0, self.xc[j0:j1] - x0
+        new = ((dy * dy)[:, None] + (dx * dx)[None, :] <= r2) & ((dy0 * dy0)[:, None] + (dx0 * dx0)[None, :] > r2)
+        self.logodds[i0:i1, j0:j1][new] += v
+        return int(new.sum())
 
     def add_readings(self, xs, ys, hits, steps_m=None) -> None:
         """Many readings at once (vectorised); hits given here update the grid directly (no Detection record)."""

@@ -377,8 +377,8 @@ class Mission:
         seg = self.cov.segment(pose.robot, hx, hy, pose.sweeping)
         if pose.sweeping and not pose.metal and rs.last_h is not None:
             step = math.hypot(hx - rs.last_h[0], hy - rs.last_h[1])
-            if step > 1e-4:
-                self.map.add_miss(hx, hy, step_m=step)
+            if 1e-4 < step <= self.cov.max_gap_m:  # a jump between two poses (lost ones) is not a reading
+                self.map.add_miss_pass(rs.last_h[0], rs.last_h[1], hx, hy)
         rs.last_h = (hx, hy)
         return seg
 

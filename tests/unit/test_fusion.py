@@ -179,3 +179,70 @@ def test_batch_readings_match_single_readings():
         a.add_miss(float(x), float(y), float(s))
     b.add_readings(xs, ys, False, steps)
     assert np.allclose(a.logodds, b.logodds)
+
+
+def _lo(m: MineMap, x: float, y: float) -> float:
+    i, j = int((y - BOUNDS[1]) / m.cell_m), int((x - BOUNDS[0]) / m.cell_m)
+    return float(m.logodds[i, j])
+
+
+def test_a_pass_is_one_miss_per_cell_however_many_readings_and_however_near_the_rim():
+    """SPEC 1's probability of detection is per pass (the simulator draws it as a mine comes under the
+    footprint): a cell a pass reached gets one pass's miss, log((1 - pd) / (1 - pf)), whether the footprint
+    went over its middle in many readings or reached it at the rim in one; a cell that comes under again (a
+    pass back) gets another."""
+    full = DET.radius_m  # the whole pass's miss
+    m = new_map()
+    xs = np.arange(0.3, 0.7, 0.004)  # 4 mm readings over a cell on the track, one 2.3 cm beside it
+    for a, b in zip(xs[:-1], xs[1:], strict=True):
+        m.add_miss_pass(float(a), 0.505, float(b), 0.505)
+    one = math.log((1 - DET.pd) / (1 - (1 - math.exp(-DET.false_alarm_per_m * 2 * full))))
+    assert _lo(m, 0.505, 0.505) - m.l0 == np.float64(one) or math.isclose(_lo(m, 0.505, 0.505) - m.l0, one)
+    assert math.isclose(_lo(m, 0.505, 0.505 + 0.022) - m.l0, one)
+    assert math.isclose(_lo(m, 0.505, 0.505 + 0.04) - m.l0, 0.0, abs_tol=1e-12)  # never under it
+    # back over the same ground: every cell came under again, a second pass
+    for a, b in zip(xs[::-1][:-1], xs[::-1][1:], strict=True):
+        m.add_miss_pass(float(a), 0.505, float(b), 0.505)
+    assert math.isclose(_lo(m, 0.505, 0.505) - m.l0, 2 * one)
+    # standing still (or a reading at the same place) adds nothing
+    before = m.logodds.copy()
+    assert m.add_miss_pass(0.5, 0.505, 0.5, 0.505) == 0
+    assert (m.logodds == before).all()
+
+
+def _pass_to(m: MineMap, xs, y: float) -> None:
+    for a, b in zip(xs[:-1], xs[1:], strict=True):
+        m.add_miss_pass(float(a), y, float(b), y)
+
+
+def test_a_false_alarm_is_rejected_by_a_look_that_reaches_it_only_at_the_footprints_rim():
+    """The finder's own look (services/robot_agent/agent.py `_start_own_look`) passes again the same way and
+    stops short of where the body stood: its footprint reaches the first hit's far cells only at its rim (on
+    trial field-1: h stopped 6 mm short of where it read metal, after a 2 mm coast). A false alarm (one reading
+    of metal) is rejected once such a look saw nothing (with a share of a pass per reading it was still a
+    candidate at 0.66 here, and three such looks left one at 0.65 on trial field-1, reported at the mission's
+    end); a mine, which reads metal again on the look, is confirmed."""
+    step, y = 0.0089, 0.505  # the lane speed's reading step; a track along the cells' edge
+    for mine in (False, True):
+        m = new_map()
+        xs = np.arange(0.2, 0.5, step)
+        _pass_to(m, xs, y)  # the first pass, to the first reading of metal
+        hit = float(xs[-1] + step)
+        m.add_detection("r1", 0, "metal", hit, y, heading_rad=0.0)
+        stood = hit + 0.002  # coasting on: metal while a mine is under, else none
+        if not mine:
+            _pass_to(m, [hit, stood], y)
+        back = np.arange(stood, stood - 0.07, -step)
+        _pass_to(m, back, y)
+        look = np.arange(back[-1], hit - 0.006 + 1e-9, step)
+        if mine:  # it reads metal again at the look's last reading
+            _pass_to(m, look[:-1], y)
+            m.add_detection("r1", 1, "metal", float(look[-1]), y, heading_rad=0.0)
+        else:
+            _pass_to(m, look, y)
+        recs = m.mine_records()
+        assert len(recs) == 1, recs
+        if mine:
+            assert recs[0].status == "confirmed" and abs(recs[0].x - hit) < 0.02, recs
+        else:
+            assert recs[0].status == "rejected" and not m.needs_look(), recs
