@@ -155,7 +155,8 @@ class MineMap:
 
     # ---- readings -------------------------------------------------------------------------------------------
 
-    def _apply_disc(self, x: float, y: float, value: float) -> None:
+    def _disc_box(self, x: float, y: float) -> tuple[int, int, int, int] | None:
+        """Rows i0:i1 and columns j0:j1 of the cells the footprint at (x, y) may reach; None off the grid."""
         r = self.detector.radius_m
         c = self.cell_m
         x0, y0 = self.bounds[0], self.bounds[1]
@@ -163,8 +164,14 @@ class MineMap:
         i1 = min(self.rows, int((y + r - y0) / c) + 2)
         j0 = max(0, int((x - r - x0) / c))
         j1 = min(self.cols, int((x + r - x0) / c) + 2)
-        if i0 >= i1 or j0 >= j1:
+        return None if i0 >= i1 or j0 >= j1 else (i0, i1, j0, j1)
+
+    def _apply_disc(self, x: float, y: float, value: float) -> None:
+        box = self._disc_box(x, y)
+        if box is None:
             return
+        r = self.detector.radius_m
+        i0, i1, j0, j1 = box
         dy = self.yc[i0:i1] - y
         dx = self.xc[j0:j1] - x
         inside = (dy * dy)[:, None] + (dx * dx)[None, :] <= r * r + 1e-12
@@ -187,21 +194,16 @@ class MineMap:
         add nothing: a pass that reached a cell only at the footprint's rim counts as much as one over its
         middle (with `add_miss`'s share per reading the last cells a half pass reaches got a fifth of a pass,
         and a false alarm's looks left it a candidate). Returns the cells updated."""
-        v = self._miss_pass
-        r = self.detector.radius_m
-        c = self.cell_m
-        bx, by = self.bounds[0], self.bounds[1]
-        i0 = max(0, int((y - r - by) / c))
-        i1 = min(self.rows, int((y + r - by) / c) + 2)
-        j0 = max(0, int((x - r - bx) / c))
-        j1 = min(self.cols, int((x + r - bx) / c) + 2)
-        if i0 >= i1 or j0 >= j1:
+        box = self._disc_box(x, y)
+        if box is None:
             return 0
+        i0, i1, j0, j1 = box
+        r = self.detector.radius_m
         r2 = r * r + 1e-12
         dy, dx = self.yc[i0:i1] - y, self.xc[j0:j1] - x
         dy0, dx0 = self.yc[i0:i1] - y0, self.xc[j0:j1] - x0
         new = ((dy * dy)[:, None] + (dx * dx)[None, :] <= r2) & ((dy0 * dy0)[:, None] + (dx0 * dx0)[None, :] > r2)
-        self.logodds[i0:i1, j0:j1][new] += v
+        self.logodds[i0:i1, j0:j1][new] += self._miss_pass
         return int(new.sum())
 
     def add_readings(self, xs, ys, hits, steps_m=None) -> None:
