@@ -72,6 +72,12 @@ class DetectorModel:
         pd_r, pf_r = self.reading_probs(step_m)
         return math.log((1.0 - pd_r) / (1.0 - pf_r))
 
+    def pass_miss_logodds(self) -> float:
+        """A whole pass that saw nothing: log((1 - pd) / (1 - pf)), pf the false alarms' probability over the
+        footprint's length (`MineMap.add_miss_pass`)."""
+        pf = 1.0 - math.exp(-self.false_alarm_per_m * 2.0 * self.radius_m)
+        return math.log((1.0 - self.pd) / (1.0 - pf))
+
 
 @dataclass(frozen=True)
 class MapParams:
@@ -150,8 +156,7 @@ class MineMap:
         off = np.arange(-k, k + 1)
         self._sti, self._stj = (a.ravel() for a in np.meshgrid(off, off, indexing="ij"))
         self._miss_cache: dict[float | None, float] = {}
-        pf_pass = 1.0 - math.exp(-detector.false_alarm_per_m * 2.0 * detector.radius_m)
-        self._miss_pass = math.log((1.0 - detector.pd) / (1.0 - pf_pass))
+        self._miss_pass = detector.pass_miss_logodds()
 
     # ---- readings -------------------------------------------------------------------------------------------
 
@@ -188,8 +193,7 @@ class MineMap:
     def add_miss_pass(self, x0: float, y0: float, x: float, y: float) -> int:
         """h moved from (x0, y0) to (x, y) and read no metal: every cell that came under the footprint with this
         reading (within r of (x, y), not of (x0, y0)) had a pass over it that saw nothing, and gets a whole
-        pass's miss, log((1 - pd) / (1 - pf)) with pf the false alarms' probability over the footprint's
-        length. That is the simulator's detector and SPEC 1's (the probability of detection is per pass: a mine
+        pass's miss (`DetectorModel.pass_miss_logodds`). That is the simulator's detector and SPEC 1's (the probability of detection is per pass: a mine
         is seen or not as it comes under the footprint). The readings after that, while the cell stays under,
         add nothing: a pass that reached a cell only at the footprint's rim counts as much as one over its
         middle (with `add_miss`'s share per reading the last cells a half pass reaches got a fifth of a pass,

@@ -191,13 +191,12 @@ def test_a_pass_is_one_miss_per_cell_however_many_readings_and_however_near_the_
     footprint): a cell a pass reached gets one pass's miss, log((1 - pd) / (1 - pf)), whether the footprint
     went over its middle in many readings or reached it at the rim in one; a cell that comes under again (a
     pass back) gets another."""
-    full = DET.radius_m  # the whole pass's miss
     m = new_map()
     xs = np.arange(0.3, 0.7, 0.004)  # 4 mm readings over a cell on the track, one 2.3 cm beside it
     for a, b in zip(xs[:-1], xs[1:], strict=True):
         m.add_miss_pass(float(a), 0.505, float(b), 0.505)
-    one = math.log((1 - DET.pd) / (1 - (1 - math.exp(-DET.false_alarm_per_m * 2 * full))))
-    assert _lo(m, 0.505, 0.505) - m.l0 == np.float64(one) or math.isclose(_lo(m, 0.505, 0.505) - m.l0, one)
+    one = math.log((1 - DET.pd) / (1 - (1 - math.exp(-DET.false_alarm_per_m * 2 * DET.radius_m))))
+    assert math.isclose(_lo(m, 0.505, 0.505) - m.l0, one)
     assert math.isclose(_lo(m, 0.505, 0.505 + 0.022) - m.l0, one)
     assert math.isclose(_lo(m, 0.505, 0.505 + 0.04) - m.l0, 0.0, abs_tol=1e-12)  # never under it
     # back over the same ground: every cell came under again, a second pass
