@@ -76,7 +76,7 @@ MIN_LANE_PREFIX_M = 0.05  # a lane's free part before a blocked one is driven as
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
 SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
 SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
-MAX_ENCODER_GAP_TICKS = 600  # a longer gap (a firmware reset may restart its counts) is not bridged
+GAP_TURN_SLACK = 1.5  # a gap is bridged if the counts' turn is within this times the wheels' top speed over it
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
 WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
 UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
@@ -1817,15 +1817,21 @@ class AgentCore:
         """One tick of odometry from the wheel speeds; after ticks that did not come (a link's gap), from the
         encoders' counts since the last one that did (the speeds times a capped dt lost the motion of the gap:
         a robot turning when its router was killed came back with its heading 0.5 rad off, and mapped the
-        field's edge as obstacles inside it)."""
+        field's edge as obstacles inside it). A gap of any length is bridged while the counts' turn is one the
+        wheels could make in it (a fixed cap of 60 s left a robot 0.63 rad off after its simulator's router was
+        killed); counts that jumped further are not (a firmware reset restarts them, and its ticks: ticks that
+        went back are never bridged)."""
         last, self.last_enc = self.last_enc, (tel.tick, tel.enc_l, tel.enc_r)
-        if (last is not None and tel.tick > last[0] + 1 and (tel.enc_l, tel.enc_r) != (0, 0)
-                and tel.tick - last[0] <= MAX_ENCODER_GAP_TICKS):
-            per_count = 2.0 * math.pi / self.profile.encoder_counts_per_rev
-            self.odom.update_turned((tel.enc_l - last[1]) * per_count, (tel.enc_r - last[2]) * per_count)
-            self.odom.u_mps, self.odom.w_radps = uw_from_wheels(tel.wheel_r_radps, tel.wheel_l_radps, self.profile)
-            self.encoder_gaps += 1
-            return
+        if last is not None and tel.tick > last[0] + 1 and (tel.enc_l, tel.enc_r) != (0, 0):
+            p = self.profile
+            per_count = 2.0 * math.pi / p.encoder_counts_per_rev
+            turn_l, turn_r = (tel.enc_l - last[1]) * per_count, (tel.enc_r - last[2]) * per_count
+            reach = GAP_TURN_SLACK * p.max_wheel_speed_radps * (tel.tick - last[0]) * p.control_period_s
+            if max(abs(turn_l), abs(turn_r)) <= reach:
+                self.odom.update_turned(turn_l, turn_r)
+                self.odom.u_mps, self.odom.w_radps = uw_from_wheels(tel.wheel_r_radps, tel.wheel_l_radps, p)
+                self.encoder_gaps += 1
+                return
         self.odom.update(tel.wheel_l_radps, tel.wheel_r_radps, dt)
 
     @property

@@ -2,7 +2,9 @@
 
 Lockstep mode: every tick the simulator publishes each robot's Telemetry, then waits until every live robot's
 agent has answered that tick with a Command (a deadline after which a silent robot keeps its last command and is
-counted late), then steps. Real-time mode: steps on the wall clock, scaled by a speed factor.
+counted late), then steps; when every robot that was alive is gone at once (the simulator's own link lost), it
+waits for one to come back rather than run on with nobody steering. Real-time mode: steps on the wall clock,
+scaled by a speed factor.
 
 A robot in `hil_robots` runs its real firmware in simavr (services/sim/hil_bridge.py): no simulated Telemetry
 for it, no Command awaited over the bus; its agent talks to the firmware's pty, and its body moves from the
@@ -36,6 +38,7 @@ class SimOptions:
     seed: int = 0
     answer_deadline_s: float = 2.0  # lockstep: wall seconds to wait for a tick's commands
     start_deadline_s: float = 60.0  # wall seconds to wait for every agent before starting anyway
+    regain_deadline_s: float = 30.0  # lockstep: wall seconds to wait for a robot when every one alive is gone
     max_ticks: int | None = None
     stop_when_done: bool = True  # stop when the coordinator says the mission is done
     hil_robots: dict[str, str] = field(default_factory=dict)  # robot id -> firmware ELF run in simavr
@@ -52,6 +55,7 @@ class SimService:
         self.robots = list(self.core.robots)
         self.period_s = scenario.profile(scenario.robots[0]).control_period_s
         self.alive: set[str] = set()
+        self.steered = False  # a robot has been alive since the world last ran on with none
         self.answered: dict[str, int] = {}
         self.late_commands = 0
         self.late_since: dict[str, float] = {}  # robot -> wall time since which each tick found it late
@@ -117,6 +121,7 @@ class SimService:
         with self.cond:
             if up:
                 self.alive.add(rid)
+                self.steered = self.steered or rid in self.robots
             else:
                 self.alive.discard(rid)
             self.cond.notify_all()
@@ -169,6 +174,35 @@ class SimService:
                 self.opts.start_deadline_s,
             )
 
+    def _wait_regain(self) -> None:
+        """Lockstep with every robot that was alive gone: the world waits for one to come back (for at most
+        regain_deadline_s) instead of running on with nobody steering. Its own link lost looks so (its router
+        killed: every token goes at once), and a fault run's world then ran 200 s in a second that no agent saw:
+        a robot turning when it went came back 0.6 rad off, and mapped the other robot as obstacles."""
+        robots = set(self.robots)
+        with self.cond:
+            if not self.steered or self.alive & robots:
+                return
+        self._event("robots_gone", f"every robot's agent gone at tick {self.core.tick}: the world waits up to "
+                                   f"{self.opts.regain_deadline_s:.0f} s for one to come back")
+        with self.cond:
+            back = self.cond.wait_for(
+                lambda: self.stop.is_set() or self.mission_done or bool(self.alive & robots),
+                timeout=self.opts.regain_deadline_s,
+            )
+            if not back:
+                self.steered = False  # gone for good: the world runs on, their watchdogs stop them
+            who = ", ".join(sorted(self.alive & robots))
+        if back and who:
+            self._event("robots_back", f"{who} back at tick {self.core.tick}: the world goes on")
+        elif not back:
+            self._event("robots_gone", f"no robot back after {self.opts.regain_deadline_s:.0f} s: the world runs "
+                                       "on without them")
+
+    def _event(self, kind: str, text: str) -> None:
+        log.warning("%s", text)
+        self.bus.put(self.keys.event, Event(stamp_s=self.core.time_s, source="sim", kind=kind, text=text))
+
     def _step_hil(self) -> None:
         """Each firmware robot: this tick's true sensor inputs in, one control period of firmware, and its
         wheel speeds set as the body's for the next core step."""
@@ -210,6 +244,8 @@ class SimService:
         while not self.stop.is_set() and not self.mission_done:
             if self.opts.max_ticks is not None and self.core.tick >= self.opts.max_ticks:
                 break
+            if self.opts.lockstep:
+                self._wait_regain()
             tick = self.core.tick
             self._publish_tick()
             self._step_hil()

@@ -1185,6 +1185,50 @@ def test_odometry_follows_the_robot_across_a_gap_in_its_telemetry(turning):
     assert dxy < dxy0 + 0.002, (dxy, dxy0)
 
 
+@pytest.mark.parametrize("turning", [True, False])
+def test_odometry_bridges_a_long_gap_while_the_watchdog_stopped_the_robot(turning):
+    """A fault run's simulator ran on 2000 ticks while its router was down and no agent heard it; the robot,
+    turning on the spot when its commands stopped, turned 0.6 rad more before its watchdog stopped it. A gap
+    that long is bridged as a short one is (a fixed cap of 600 ticks lost that turn), since the counts' turn is
+    one the wheels could make in it."""
+    sc = scenario(ONE_MINE % (0.85, 0.05))
+    sim = SimCore(sc, seed=1)
+    agent = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    u, w = (0.0, 2.5) if turning else (0.1, 0.3)
+    lost = range(20, 2020)
+    for tick in range(2040):
+        for tel in sim.telemetries():
+            if tick not in lost:
+                agent.on_telemetry(tel)
+        if tick not in lost:  # the agent answers only what it hears: the watchdog stops the robot in the gap
+            sim.set_command("r1", u, w)
+        sim.step()
+    for tel in sim.telemetries():
+        agent.on_telemetry(tel)
+    t, o = sim.truth().robots[0], agent.odom
+    assert agent.encoder_gaps == 1
+    assert abs(float(wrap_angle(o.phi - t.phi))) < 0.02
+    assert math.hypot(o.x - t.x, o.y - t.y) < 0.01
+
+
+def test_odometry_does_not_bridge_counts_the_wheels_could_not_have_turned():
+    """Counts further off than the wheels' top speed could turn them in the gap (a firmware reset's, its ticks
+    counted on past the last ones heard) are not bridged: the pose does not jump with them."""
+    sc = scenario(ONE_MINE % (0.85, 0.05))
+    sim = SimCore(sc, seed=1)
+    agent = AgentCore(sc.robots[0], sc.profile(sc.robots[0]), sc)
+    for _ in range(10):
+        sim.set_command("r1", 0.1, 0.0)
+        sim.step()
+        agent.on_telemetry(sim.telemetry("r1"))
+    tel = sim.telemetry("r1")
+    x0 = agent.odom.x
+    jumped = replace(tel, tick=tel.tick + 10, enc_l=tel.enc_l + 100_000, enc_r=tel.enc_r + 100_000)
+    agent.on_telemetry(jumped)
+    assert agent.encoder_gaps == 0
+    assert abs(agent.odom.x - x0) < 0.05, "the pose jumped with counts no wheel could have turned"
+
+
 def way_out(sc: Scenario, clear_of_mines: bool) -> Scenario:
     """The scenario with its robots' profile's `way_out_clear_of_mines` set (on by default)."""
     for r in sc.robots:
