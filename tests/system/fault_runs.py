@@ -1,14 +1,16 @@
 """N seeded fault runs across the netns hosts with the field config, and the figure for the README.
 
     sudo .venv/bin/python -m tests.system.fault_runs --runs 20 --out deploy/fault-runs
-Run k uses simulator seed k and fault k % 5:
+Run k uses simulator seed k and fault k % 7 (FAULTS):
+- clean: no fault;
 - partition: the base station cut from the field for PARTITION_S mid-sweep (the robot hosts keep their link to
   the simulator host, which stands in for each robot's own serial link: the agents sweep on);
 - host-cut: one robot host's link cut for PARTITION_S (its radio and, here, its robot: the robot's watchdog
   stops it, its agent waits for telemetry);
-- loss30: 50 ms delay and 30 % loss on the base station's link, the radio every robot talks to it over, for the
-  whole mission;
-- router-kill: kill -9 of a router (rob1, rob2, sim, base in turn), restarted at once (systemd's Restart=always);
+- loss10, loss30: 50 ms delay and 10 % or 30 % loss on the base station's link, the radio every robot talks to
+  it over, for the whole mission;
+- router-kill: kill -9 of a router (rob1, rob2, sim, base in turn), restarted at once (systemd's Restart=always;
+  the simulator host's takes every robot's token from the simulator, which waits for them to come back);
 - coordinator-kill: kill -9 of the coordinator, restarted on the same database.
 Each run records whether the mission completed and how many detections were seen on the bus, acknowledged,
 fused by the coordinator and left in the agents' outboxes. Writes fault-runs.json and fault-runs.png into --out.
