@@ -194,13 +194,13 @@ class SimService:
                 self.steered = False  # gone for good: the world runs on, their watchdogs stop them
             who = ", ".join(sorted(self.alive & robots))
         if back and who:
-            self._event("robots_back", f"{who} back at tick {self.core.tick}: the world goes on")
+            self._event("robots_back", f"{who} back at tick {self.core.tick}: the world goes on", logging.INFO)
         elif not back:
             self._event("robots_gone", f"no robot back after {self.opts.regain_deadline_s:.0f} s: the world runs "
                                        "on without them")
 
-    def _event(self, kind: str, text: str) -> None:
-        log.warning("%s", text)
+    def _event(self, kind: str, text: str, level: int = logging.WARNING) -> None:
+        log.log(level, "%s", text)
         self.bus.put(self.keys.event, Event(stamp_s=self.core.time_s, source="sim", kind=kind, text=text))
 
     def _step_hil(self) -> None:
