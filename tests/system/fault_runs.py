@@ -61,6 +61,9 @@ ROUTER_ORDER = ("rob1", "rob2", "sim", "base")
 PARTITION_S = 10.0
 UNDER_WAY_COVERAGE = 0.2
 COMPLETE_COVERAGE = 0.95  # a mission that ended short of this did not complete (its target is 0.99)
+# wall seconds after the mission's end for the acks of detections made as it ended (a robot driving to park
+# when the mission was declared done; a CI run read the acks 0 s after and found one missing, fused meanwhile)
+ACK_SETTLE_S = 10.0
 
 
 def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, target: str | None = None) -> dict:
@@ -106,6 +109,9 @@ def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, t
             out["error"] = str(e)[:500]
         if cut_at is not None and healed_at is not None:
             out.update(partition_policy(m, cut_at, healed_at))
+        m.wait_acked(ACK_SETTLE_S)
+        if out["completed"]:
+            out["fused"] = m.last_state()["detections"]  # with any detection fused since the done state
         seen, acked = m.detections_seen(), m.acks_seen()
         out.update(
             seen=len(seen),

@@ -294,6 +294,26 @@ class FieldMission:
             )
         return ev["state"]
 
+    def last_state(self) -> dict:
+        """The last MissionState the watcher saw (the coordinator publishes one on each change, after the
+        mission's end too)."""
+        assert self.watch is not None
+        with self.watch.cond:
+            return next(e["state"] for e in reversed(self.watch.events) if "state" in e)
+
+    def wait_acked(self, timeout_s: float) -> bool:
+        """Wait until every detection seen on the bus has been acknowledged (a detection made as the mission
+        ended is acknowledged after its done state), up to timeout_s; True if so."""
+        assert self.watch is not None
+
+        def settled() -> bool:
+            seen = {tuple(e["detection"]) for e in self.watch.events if "detection" in e}
+            acked = {tuple(e["ack"]) for e in self.watch.events if "ack" in e}
+            return seen <= acked
+
+        with self.watch.cond:
+            return self.watch.cond.wait_for(settled, timeout=timeout_s)
+
     def detections_seen(self) -> set[tuple[str, int]]:
         assert self.watch is not None
         with self.watch.cond:

@@ -3,7 +3,8 @@
     netns_watch.py CONFIG ENDPOINT FLEET
 Prints JSON lines with "t" (CLOCK_MONOTONIC): {"ready"}, one {"state": ...} per MissionState,
 {"detection": [robot, seq]} the first time a detection is seen on the bus, {"ack": [robot, seq]} per
-acknowledgement, {"alive": key, "up": bool} per liveliness change, {"map": {"mines": N, ...}} per map
+acknowledgement, {"alive": key, "up": bool} per liveliness change, {"present": [key, ...]} every 2 s (the
+tokens a liveliness query finds), {"map": {"mines": N, ...}} per map
 update, and {"event": {"kind", "text", "robot"}} per coordinator event. Runs until stdin closes or SIGTERM.
 """
 
@@ -22,6 +23,7 @@ from shared.bus import Bus, ZenohOptions  # noqa: E402
 from shared.messages import Detection, DetectionAck, Event, MapUpdate, MissionState  # noqa: E402
 
 lock = threading.Lock()
+POLL_S = 2.0
 
 
 def emit(**fields) -> None:
@@ -71,6 +73,17 @@ def main(argv: list[str]) -> int:
             else None,
         )
         bus.watch(k.alive_all, lambda key, up: emit(alive=key, up=up))
+
+        def poll() -> None:
+            # the tokens present, asked of the network every POLL_S: across this mesh a token has come back
+            # after its router was restarted without the subscriber above hearing it (a late viewer asks so)
+            while not stop.wait(POLL_S):
+                try:
+                    emit(present=sorted(bus.alive(k.alive_all)))
+                except Exception as e:  # a query while the base router is down: asked again next time
+                    emit(present_error=str(e)[:200])
+
+        threading.Thread(target=poll, daemon=True).start()
         emit(ready=True)
         stop.wait()
     return 0

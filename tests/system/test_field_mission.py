@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from tests.system.fault_runs import (
+    ACK_SETTLE_S,
     COMPLETE_COVERAGE,
     FAULTS,
     PLACEMENT,
@@ -55,11 +56,13 @@ def mission(tmp_path: Path) -> Iterator[FieldMission]:
 
 def _nothing_lost_or_doubled(m: FieldMission, state: dict) -> None:
     assert state["coverage"] >= COMPLETE_COVERAGE, f"the mission ended at coverage {state['coverage']:.3f}"
+    m.wait_acked(ACK_SETTLE_S)
     seen, acked = m.detections_seen(), m.acks_seen()
     assert seen, "the sweep detected nothing: the scenario has mines under the lanes"
     assert seen <= acked, f"detections never acknowledged: {sorted(seen - acked)}"
     assert m.outbox_pending() == dict.fromkeys(PLACEMENT, 0)
-    assert state["detections"] == len(seen), f"fused {state['detections']} of {len(seen)} distinct detections"
+    fused = m.last_state()["detections"]
+    assert fused == len(seen), f"fused {fused} of {len(seen)} distinct detections"
 
 
 @pytest.mark.faults
@@ -132,9 +135,12 @@ def test_kill_9_each_router_in_turn(mission: FieldMission) -> None:
             back = ["swarm/alive/sim"]
         else:
             back = [f"swarm/alive/robot/{r}" for r, h in PLACEMENT.items() if host in (h, "base")]
+        # (heard as a liveliness change, or found by the watcher's query of the tokens present: a CI run's token
+        # came back without the watcher's subscriber hearing it)
         for key in back:
             seen = mission.watch.wait(
-                lambda e, k=key: e.get("alive") == k and e["up"], 30.0, after=restarted_at
+                lambda e, k=key: (e.get("alive") == k and e["up"]) or k in e.get("present", ()), 30.0,
+                after=restarted_at,
             )
             assert seen, f"{key} did not come back after {host}'s router was killed"
     state = mission.wait_done(MISSION_S)
