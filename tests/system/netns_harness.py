@@ -305,14 +305,8 @@ class FieldMission:
         """Wait until every detection seen on the bus has been acknowledged (a detection made as the mission
         ended is acknowledged after its done state), up to timeout_s; True if so."""
         assert self.watch is not None
-
-        def settled() -> bool:
-            seen = {tuple(e["detection"]) for e in self.watch.events if "detection" in e}
-            acked = {tuple(e["ack"]) for e in self.watch.events if "ack" in e}
-            return seen <= acked
-
-        with self.watch.cond:
-            return self.watch.cond.wait_for(settled, timeout=timeout_s)
+        with self.watch.cond:  # an RLock: detections_seen and acks_seen take it again
+            return self.watch.cond.wait_for(lambda: self.detections_seen() <= self.acks_seen(), timeout=timeout_s)
 
     def detections_seen(self) -> set[tuple[str, int]]:
         assert self.watch is not None
