@@ -136,6 +136,9 @@ class Mission:
         self._obstacle_circles: list[tuple[float, float, float]] = []  # discovered, as (x, y, r)
         self._lost_bodies: dict[str, tuple[float, float, float]] = {}  # robots gone mid-sweep, where they stand
         self._beside_mines: np.ndarray | None = None  # cells beside detected mines no lane reaches (gap rounds)
+        self._trimmed: set[int] = set()  # confirmed mines whose keep-outs the open packages' lanes are cut by
+        self._early_ids: set[int] = set()  # gap packages made while the plan's last packages were being swept
+        self._early_mark: tuple[float, float] | None = None  # (coverage, mission time) of the last such round
         self.report: dict = {}
         snap = store.load()
         if snap.empty:
@@ -175,6 +178,7 @@ class Mission:
         self.gap_rounds = int(meta.get("gap_rounds", 0))
         self.futile_rounds = int(meta.get("futile_rounds", 0))
         self.gap_mark = tuple(meta["gap_mark"]) if meta.get("gap_mark") else None
+        self._early_ids = {int(k) for k in meta.get("early_gap_ids", [])}
         self.phase = meta.get("phase", "work")
         self.looks = {int(k): v for k, v in meta.get("looks", {}).items()}
         reach = self.lanes.reachable_mask() if self.kind == "sweep" else self._free_mask()
@@ -225,6 +229,7 @@ class Mission:
             self.store.put_meta("gap_rounds", self.gap_rounds)
             self.store.put_meta("futile_rounds", self.futile_rounds)
             self.store.put_meta("gap_mark", list(self.gap_mark) if self.gap_mark else None)
+            self.store.put_meta("early_gap_ids", sorted(self._early_ids))
             self.store.put_meta("phase", self.phase)
             self.store.put_meta("looks", {str(k): v for k, v in self.looks.items()})
             self.store.put_meta("done", self.done)
@@ -329,6 +334,10 @@ class Mission:
                         self._event("package_unreachable", f"package {pid}: no robot could sweep it", rs.robot)
                     else:
                         self.store.set_package(pid, "open", None)
+                        # what keep-outs found since it was handed out cut from its lanes do not go round
+                        # the fleet (on trial field-6 five robots in turn crossed the field to a corner's
+                        # lanes beside a mine found there, 270 s of the mission, every robot idle meanwhile)
+                        self._trim_for_mines([pid], self._keepouts())
                         self._assign_idle()  # to a robot without work now, if one has not failed it
                 elif pid is not None:
                     self.alloc.state[pid] = "done"
@@ -426,11 +435,57 @@ class Mission:
             pkg = self.alloc.packages[pid]
             new_lanes = self.lanes.split(list(pkg.lanes), shape)
             if tuple(new_lanes) != pkg.lanes:
-                nid = self.alloc.next_id()
-                new = [WorkPackage(nid, tuple(new_lanes))] if new_lanes else []
-                self.alloc.replace(pid, new)
-                self.store.set_package(pid, "dropped", None)
-                self._save_packages(new)
+                self._replace_package(pid, new_lanes)
+
+    def _trim_new_mines(self) -> None:
+        """A mine confirmed cuts the open packages' lanes where the body would come within the lanes' clearance
+        of its keep-out, as a discovered obstacle does: the agents skip what their keep-outs block, and a
+        package left with no lane they can reach would be failed by one robot after another. Only confirmed
+        mines (a confirmed candidate stays confirmed): the ground cut off beside a candidate the fleet rejects
+        later would be left to the gap rounds, which end at the coverage target, while a lane driven after
+        the rejection sweeps it."""
+        if self.kind != "sweep" or not self.alloc.open_ids():
+            return
+        self.map.refresh()  # (only reclusters after new hits)
+        new = [c for c in self.map.candidates if c.status == "confirmed" and c.mine_id not in self._trimmed]
+        if not new:
+            return
+        self._trimmed.update(c.mine_id for c in new)
+        r = self.profile.keepout_radius_m
+        self._trim_for_mines(self.alloc.open_ids(), [Circle(c.x, c.y, r, known=True) for c in new])
+
+    def _trim_for_mines(self, pids: list[int], keepouts: list[Circle]) -> None:
+        """Cut these open packages' lanes by the keep-outs (a package with nothing left is dropped)."""
+        if not keepouts:
+            return
+        reach = self.lanes.params.clearance_m + self.profile.keepout_radius_m
+        for pid in pids:
+            if self.alloc.state.get(pid) != "open":
+                continue
+            pkg = self.alloc.packages[pid]
+            bx0, by0, bx1, by1 = package_box(pkg)
+            near = [k for k in keepouts if bx0 - reach - 0.1 <= k.x <= bx1 + reach + 0.1
+                    and by0 - reach - 0.1 <= k.y <= by1 + reach + 0.1]
+            lanes = list(pkg.lanes)
+            for k in near:
+                lanes = self.lanes.split(lanes, k)
+            if tuple(lanes) == pkg.lanes:
+                continue
+            nid = self._replace_package(pid, lanes)  # who failed it may reach what is left: no refusal carried
+            self._event("package_trimmed", f"package {pid}: lanes cut by a detected mine's keep-out"
+                        + (f", now package {nid}" if nid is not None else ", nothing left"), "")
+
+    def _replace_package(self, pid: int, lanes: list[Lane]) -> int | None:
+        """An open package's lanes changed (split by an obstacle, cut by a keep-out): the old one is dropped and
+        the lanes left, if any, are a new package (its id returned), a gap package if the old one was."""
+        nid = self.alloc.next_id()
+        new = [WorkPackage(nid, tuple(lanes))] if lanes else []
+        self.alloc.replace(pid, new)
+        self.store.set_package(pid, "dropped", None)
+        self._save_packages(new)
+        if pid in self._early_ids and new:
+            self._early_ids.add(nid)
+        return nid if new else None
 
     def _lost_body(self, rs: RobotState) -> None:
         """A robot gone mid-sweep stops where its last pose and velocity take it before its watchdog trips: its
@@ -695,17 +750,68 @@ class Mission:
         self._event("gaps", f"coverage {self.cov.coverage():.3f}: {len(pkgs)} gap packages", "")
         return True
 
+    def _early_gap_work(self) -> bool:
+        """No package is open, some robots still sweep theirs and another has nothing to do: the coverage gaps
+        away from the work still held become gap packages now, for the robots without work, instead of once
+        the last package is done (trial field-6: from 390 s to 465 s of its mission three to four of six
+        robots stood parked while the last packages were swept). The ground within the keep distance and
+        a swath of a package held is left out (it is being swept); such a round does not count toward
+        GAP_ROUNDS, and the next comes only when coverage has grown by GAP_PROGRESS or after GAP_RETRY_S.
+        True if packages were made."""
+        if self.gap_rounds > 0 or self._waiting_for_lost():
+            return False
+        idle = [r for r in self.robots.values() if r.alive and (r.task is None or r.task.kind == "home")]
+        if not idle:
+            return False
+        cov = self.cov.coverage()
+        mark = self._early_mark
+        if mark is not None and cov - mark[0] < self.GAP_PROGRESS and self.stamp_s - mark[1] < self.GAP_RETRY_S:
+            return False
+        self._early_mark = (cov, self.stamp_s)
+        self._refresh_free(mines=True)
+        if self.cov.coverage() >= self.scenario.mission.coverage_target:
+            return False
+        gaps = self.cov.gaps_to_mask(2)
+        c = self.cov
+        xc = c.origin[0] + (np.arange(c.cols) + 0.5) * c.cell_m
+        yc = c.origin[1] + (np.arange(c.rows) + 0.5) * c.cell_m
+        margin = self.lanes.params.band_m + self.keep_m
+        held = [k for k, st in self.alloc.state.items() if st == "assigned"]
+        for k in held:
+            bx0, by0, bx1, by1 = package_box(self.alloc.packages[k])
+            rows = (yc >= by0 - margin) & (yc <= by1 + margin)
+            cols = (xc >= bx0 - margin) & (xc <= bx1 + margin)
+            gaps[np.ix_(rows, cols)] = False
+        if not gaps.any():
+            return False
+        pkgs, _ = self.lanes.gap_packages(gaps, first_id=self.alloc.next_id(), parts=len(idle),
+                                          keepouts=self._keepouts())
+        if not pkgs:
+            return False
+        self.alloc.add(pkgs)
+        self._save_packages(pkgs)
+        self._early_ids.update(p.package_id for p in pkgs)
+        self._event("gaps_early", f"coverage {cov:.3f}: {len(pkgs)} gap packages away from the {len(held)} "
+                    "packages still being swept", "")
+        return True
+
     def _gaps_at_target(self) -> None:
         """Gap work is there to bring coverage up to the mission's target: once it is there, what is left of
         it (open gap packages, and the gap tasks robots are on) is dropped, and those robots park, so the
         mission ends. (On trial field-3 coverage passed 0.99 at 717 s and the gap packages of the same round,
         handed out at 765 and 861 s with coverage at 0.995, kept one robot sweeping to 940 s.) Gap rounds
         begin only when every package of the plan is done, so after the first one every package left is a gap
-        package or a piece of one."""
-        if (self.kind != "sweep" or self.gap_rounds == 0 or not self.alloc.remaining()
+        package or a piece of one; before it, only the gap packages of the rounds made while the plan's last
+        packages were swept (`_early_gap_work`) are dropped, not the plan's packages."""
+        if (self.kind != "sweep" or not self.alloc.remaining()
                 or self.cov.coverage() < self.scenario.mission.coverage_target):
             return
-        left = [k for k, st in self.alloc.state.items() if st in ("open", "assigned")]
+        if self.gap_rounds == 0 and not self._early_ids:
+            return
+        left = [k for k, st in self.alloc.state.items() if st in ("open", "assigned")
+                and (self.gap_rounds > 0 or k in self._early_ids)]
+        if not left:
+            return
         for k in left:
             self.alloc.state[k] = "dropped"
             self.alloc.owner.pop(k, None)
@@ -713,7 +819,8 @@ class Mission:
         self._event("gaps_done", f"coverage {self.cov.coverage():.3f} reached the target: the {len(left)} gap "
                     "packages left are not needed", "")
         for rs in self.robots.values():
-            if rs.task is not None and rs.task.kind == "sweep":
+            if (rs.task is not None and rs.task.kind == "sweep"
+                    and self.package_of_task.get(rs.task.task_id) in set(left)):
                 self.store.set_task_state(rs.task.task_id, "dropped", self.stamp_s)
                 self.package_of_task.pop(rs.task.task_id, None)
                 rs.task, rs.parked = None, False
@@ -752,9 +859,12 @@ class Mission:
                 resend.append(rs.task)
         if self.done:
             return resend
+        self._trim_new_mines()
         self._assign_idle()
         self._gaps_at_target()
         working = [r for r in self.robots.values() if r.task is not None and r.task.kind != "home"]
+        if self.kind == "sweep" and working and not self.alloc.open_ids() and self._early_gap_work():
+            self._assign_idle()
         if self.kind == "sweep" and self.alloc.remaining() == 0 and not working:
             gaps = None if self._waiting_for_lost() else self._gap_work(wall_s)
             if gaps is None:

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import tomllib
 
+import numpy as np
+
+from services.coordinator.allocation import package_box
 from services.coordinator.mission import Mission
 from services.coordinator.store import Store
 from shared.geometry import segment_point_distance
@@ -359,3 +362,113 @@ def test_gap_work_left_when_coverage_reaches_the_target_is_dropped_and_the_missi
     m.store.close()
     again = Mission(m.scenario, Store(tmp_path / "m.sqlite"))
     assert again.done and again.alloc.remaining() == 0
+
+
+def _lanes_of(m: Mission, pids) -> list:
+    return [ln for pid in pids for ln in m.alloc.packages[pid].lanes]
+
+
+def test_a_mine_found_cuts_the_open_packages_lanes_and_a_failed_package_is_cut_before_it_goes_round(tmp_path):
+    """Trial field-6: lane ends in a corner beside a mine found there lay inside its keep-out; each robot given
+    that package crossed the field, could reach none of its lanes and failed it, and it went to the next (five
+    robots in turn, 270 s of the mission). A confirmed mine now cuts the open packages' lanes where the body
+    would come within the lanes' clearance of its keep-out, as a discovered obstacle does (a candidate not
+    yet confirmed does not: the fleet may reject it); a failed package is cut by every keep-out known
+    (candidates too) before it goes to another robot."""
+    from shared.geometry import Circle
+    from shared.messages import Detection
+
+    m = _started(tmp_path)
+    held = {m.alloc.held_by("r1"), m.alloc.held_by("r2")}
+    open_before = m.alloc.open_ids()
+    assert open_before, "the plan has open packages left"
+    ln = _lanes_of(m, open_before)[len(_lanes_of(m, open_before)) // 2]
+    x, y = (ln.x0 + ln.x1) / 2, ln.y0  # a mine on the middle of an open lane
+    m.on_detection(Detection(robot="r1", seq=0, stamp_s=1.0, kind="metal", x=x, y=y))
+    m.tick(1.0)
+    cands = [c for c in m.map.candidates if c.status == "candidate"]
+    assert cands, "one hit makes a candidate"
+    assert m.alloc.open_ids() == open_before, "a candidate not confirmed cut the lanes"
+    cands[0].status = "confirmed"  # as a second look would have it
+    m.tick(1.5)
+    reach = m.lanes.params.clearance_m
+    keep = [Circle(c.x, c.y, m.profile.keepout_radius_m) for c in cands]
+    a = m.lanes.params.detector_offset_m
+    for lane in _lanes_of(m, m.alloc.open_ids()):
+        n = max(2, int(lane.length_m / 0.002) + 1)
+        for t in (i / (n - 1) for i in range(n)):
+            hx, hy = lane.x0 + t * (lane.x1 - lane.x0), lane.y0 + t * (lane.y1 - lane.y0)
+            dx, dy = ((lane.x1 - lane.x0) / lane.length_m, (lane.y1 - lane.y0) / lane.length_m)
+            for k in keep:
+                assert float(k.distance(hx - a * dx, hy - a * dy)) >= reach - 1e-6, "an open lane runs into a keep-out"
+    assert any(e.kind == "package_trimmed" for e in m.drain().events)
+    # what was cut is not lost: the rest of the lane is still there, either side of the mine
+    assert _lanes_near(m, ln.x0, ln.y0, 0.01) or _lanes_near(m, ln.x1, ln.y1, 0.01)
+    # the packages robots hold are theirs to go round (their agents skip and detour): not cut
+    assert all(m.alloc.state[p] == "assigned" for p in held)
+
+    # a package failed after a mine was found in it is cut before it goes to another robot
+    pid = m.alloc.held_by("r2")
+    lanes = m.alloc.packages[pid].lanes
+    mid = lanes[0]
+    m.on_detection(Detection(robot="r2", seq=0, stamp_s=2.0, kind="metal", x=(mid.x0 + mid.x1) / 2, y=mid.y0))
+    m.map.refresh()
+    m._trimmed.update(c.mine_id for c in m.map.candidates)  # seen as handled: only the failure path cuts it now
+    r2 = m.robots["r2"]
+    m.on_status(Status(robot="r2", stamp_s=3.0, state="done", task_id=r2.task.task_id, task_state="failed"))
+    assert m.alloc.state[pid] == "dropped", "the failed package went round whole"
+    new = m.alloc.replaced_by.get(pid)
+    assert new, "what is left of it was lost"
+    assert "r2" not in m.alloc.refused.get(new[0], set()), "what is left may be reachable to the robot that failed"
+
+
+def test_gaps_away_from_the_last_packages_go_to_robots_without_work_while_those_are_swept(tmp_path):
+    """Trial field-6: three to four of six robots stood parked for over a minute while the plan's last
+    packages were swept, the gap round waiting for the last one. With no package open and a robot without
+    work, the gaps away from the packages still held are gap packages now; the ground near a held package
+    is left to it; such a round is not one of GAP_ROUNDS; when coverage reaches the target its packages are
+    dropped, and the plan's package still held is not."""
+    m = _started(tmp_path)
+    r1, r2 = m.robots["r1"], m.robots["r2"]
+    held = m.alloc.held_by("r1")
+    for pid in list(m.alloc.packages):
+        if pid != held:
+            m.alloc.state[pid] = "done"
+            m.alloc.owner.pop(pid, None)
+            m.store.set_package(pid, "done", None)
+    r2.task = None
+    box = package_box(m.alloc.packages[held])
+    m.cov.swept[:] = True
+    c = m.cov
+    yc = c.origin[1] + (np.arange(c.rows) + 0.5) * c.cell_m
+    near = (yc >= box[1] - 0.02) & (yc <= box[3] + 0.02)  # r1's own rows: not swept yet
+    far_lo = box[3] + m.keep_m + 0.1 if box[3] + m.keep_m + 0.2 < c.origin[1] + c.rows * c.cell_m else None
+    if far_lo is None:  # r1's package is at the top: the band far from it lies below
+        far = (yc >= box[1] - m.keep_m - 0.2) & (yc <= box[1] - m.keep_m - 0.1)
+    else:
+        far = (yc >= far_lo) & (yc <= far_lo + 0.1)
+    assert far.any() and not (far & near).any()
+    m.cov.swept[near, :] = False
+    m.cov.swept[far, :] = False
+    m.tick(1.0)
+    events = [e.kind for e in m.drain().events]
+    assert "gaps_early" in events, events[-5:]
+    assert m.gap_rounds == 0, "an early round counted as one of GAP_ROUNDS"
+    assert r2.task is not None and r2.task.kind == "sweep", "the robot without work got none"
+    margin = m.lanes.params.band_m + m.keep_m
+    for pid in m._early_ids:
+        for ln in m.alloc.packages[pid].lanes:
+            for y in (ln.y0, ln.y1):
+                assert not (box[1] - margin < y < box[3] + margin), "a gap lane beside the package r1 sweeps"
+    assert m.alloc.state[held] == "assigned" and r1.task is not None
+    # the far band swept: coverage at the target; the early gap packages go, r1's package stays
+    m.cov.swept[far, :] = True
+    m.cov.swept[near, :] = True
+    m.tick(2.0)
+    assert m.alloc.state[held] == "assigned" and r1.task is not None and r1.task.kind == "sweep"
+    assert all(m.alloc.state[k] not in ("open", "assigned") for k in m._early_ids)
+    assert "gaps_done" in [e.kind for e in m.drain().events]
+    m.checkpoint()
+    m.store.close()
+    again = Mission(m.scenario, Store(tmp_path / "m.sqlite"))
+    assert again._early_ids == m._early_ids
