@@ -818,9 +818,10 @@ class Mission:
             self.store.set_package(k, "dropped", None)
         self._event("gaps_done", f"coverage {self.cov.coverage():.3f} reached the target: the {len(left)} gap "
                     "packages left are not needed", "")
+        gone = set(left)
         for rs in self.robots.values():
             if (rs.task is not None and rs.task.kind == "sweep"
-                    and self.package_of_task.get(rs.task.task_id) in set(left)):
+                    and (self.gap_rounds > 0 or self.package_of_task.get(rs.task.task_id) in gone)):
                 self.store.set_task_state(rs.task.task_id, "dropped", self.stamp_s)
                 self.package_of_task.pop(rs.task.task_id, None)
                 rs.task, rs.parked = None, False
