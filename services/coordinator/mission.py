@@ -463,9 +463,8 @@ class Mission:
             if self.alloc.state.get(pid) != "open":
                 continue
             pkg = self.alloc.packages[pid]
-            bx0, by0, bx1, by1 = package_box(pkg)
-            near = [k for k in keepouts if bx0 - reach - 0.1 <= k.x <= bx1 + reach + 0.1
-                    and by0 - reach - 0.1 <= k.y <= by1 + reach + 0.1]
+            box = package_box(pkg)
+            near = [k for k in keepouts if box_gap(box, (k.x, k.y, k.x, k.y)) <= reach + 0.1]
             lanes = list(pkg.lanes)
             for k in near:
                 lanes = self.lanes.split(lanes, k)
