@@ -63,7 +63,9 @@ UNDER_WAY_COVERAGE = 0.2
 COMPLETE_COVERAGE = 0.95  # a mission that ended short of this did not complete (its target is 0.99)
 # wall seconds after the mission's end for the acks of detections made as it ended (a robot driving to park
 # when the mission was declared done; a CI run read the acks 0 s after and found one missing, fused meanwhile)
-ACK_SETTLE_S = 10.0
+# and for the outboxes to empty (a CI run at 30 % loss read one unacked: the watcher had heard the ack, the
+# robot had not yet, its next try up to 5 s away); the wait ends as soon as both are so
+ACK_SETTLE_S = 30.0
 
 
 def one_run(k: int, work: Path, *, mission_s: float, fault: str | None = None, target: str | None = None) -> dict:

@@ -303,10 +303,29 @@ class FieldMission:
 
     def wait_acked(self, timeout_s: float) -> bool:
         """Wait until every detection seen on the bus has been acknowledged (a detection made as the mission
-        ended is acknowledged after its done state), up to timeout_s; True if so."""
+        ended is acknowledged after its done state) and every agent's Status says its outbox is empty (an ack
+        the watcher heard may be lost on its way to the robot: the robot sends again, with back-off up to
+        5 s), up to timeout_s; True if so."""
         assert self.watch is not None
-        with self.watch.cond:  # an RLock: detections_seen and acks_seen take it again
-            return self.watch.cond.wait_for(lambda: self.detections_seen() <= self.acks_seen(), timeout=timeout_s)
+
+        def settled() -> bool:
+            reported = self.outbox_reported()
+            return self.detections_seen() <= self.acks_seen() and all(
+                reported.get(rid, 1) == 0 for rid in self.placement
+            )
+
+        with self.watch.cond:  # an RLock: detections_seen, acks_seen and outbox_reported take it again
+            return self.watch.cond.wait_for(settled, timeout=timeout_s)
+
+    def outbox_reported(self) -> dict[str, int]:
+        """Each robot's last reported count of unacknowledged detections (its Status, as the watcher saw it)."""
+        assert self.watch is not None
+        with self.watch.cond:
+            out: dict[str, int] = {}
+            for e in self.watch.events:
+                if "outbox" in e:
+                    out[e["outbox"][0]] = int(e["outbox"][1])
+            return out
 
     def detections_seen(self) -> set[tuple[str, int]]:
         assert self.watch is not None

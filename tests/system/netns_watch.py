@@ -3,7 +3,8 @@
     netns_watch.py CONFIG ENDPOINT FLEET
 Prints JSON lines with "t" (CLOCK_MONOTONIC): {"ready"}, one {"state": ...} per MissionState,
 {"detection": [robot, seq]} the first time a detection is seen on the bus, {"ack": [robot, seq]} per
-acknowledgement, {"alive": key, "up": bool} per liveliness change, {"present": [key, ...]} every 2 s (the
+acknowledgement, {"outbox": [robot, n]} each time a robot's Status reports a different count of unacknowledged
+detections, {"alive": key, "up": bool} per liveliness change, {"present": [key, ...]} every 2 s (the
 tokens a liveliness query finds), {"map": {"mines": N, ...}} per map
 update, and {"event": {"kind", "text", "robot"}} per coordinator event. Runs until stdin closes or SIGTERM.
 """
@@ -20,7 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from shared.bus import Bus, ZenohOptions  # noqa: E402
-from shared.messages import Detection, DetectionAck, Event, MapUpdate, MissionState  # noqa: E402
+from shared.messages import Detection, DetectionAck, Event, MapUpdate, MissionState, Status  # noqa: E402
 
 lock = threading.Lock()
 POLL_S = 2.0
@@ -37,6 +38,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     seen: set[tuple[str, int]] = set()
+    outbox: dict[str, int] = {}
     with Bus(ZenohOptions(config_file=config, connect=(endpoint,), fleet=fleet), name="watch") as bus:
         k = bus.keys
 
@@ -45,6 +47,12 @@ def main(argv: list[str]) -> int:
                 seen.add((d.robot, d.seq))
                 emit(detection=[d.robot, d.seq], kind=d.kind)
 
+        def on_status(st: Status, key: str) -> None:
+            if outbox.get(st.robot) != st.outbox:
+                outbox[st.robot] = st.outbox
+                emit(outbox=[st.robot, st.outbox])
+
+        bus.subscribe(k.all_robots("status"), Status, on_status)
         bus.subscribe(
             k.mission_state,
             MissionState,
