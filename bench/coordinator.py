@@ -1,5 +1,6 @@
 """Coordinator bench: detector readings fused per second (vectorised vs a per-cell Python loop, same run),
-allocation time for 500 packages and 50 robots, and how both grow with field size and fleet size."""
+allocation time for 500 packages and 50 robots, and how both grow with field size and fleet size; poses
+marked on the coverage grid per second, with the pass counts of `mission.passes = 2` against without."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 
 from bench import machine, target
 from services.coordinator.allocation import assign_batch, euclidean_cost
+from services.coordinator.coverage import CoverageGrid
 from services.coordinator.fusion import DetectorModel, MineMap
 from services.coordinator.lanes import Lane, WorkPackage
 from shared.kinematics import RobotProfile
@@ -85,6 +87,33 @@ def _fusion_case(side_m: float, n: int, rng: np.random.Generator) -> dict[str, A
     }
 
 
+def _coverage_case(side_m: float, n: int) -> dict[str, Any]:
+    """Poses of a sweep (h 12 mm apart along lanes 22.5 mm apart) marked one at a time, as the mission does,
+    and as one batch of segments, each with and without pass counts."""
+    p = RobotProfile()
+    step = p.safe_sweep_speed_mps() * p.control_period_s
+    along = np.arange(n) * step
+    xs = 0.05 + along % (side_m - 0.1)
+    ys = 0.05 + (along // (side_m - 0.1) * 0.0225) % (side_m - 0.1)
+    seg = np.column_stack([xs[:-1], ys[:-1], xs[1:], ys[1:]])
+    r = p.detector_radius_m
+    out: dict[str, float] = {}
+    for passes in (1, 2):
+        def poses(passes=passes) -> None:
+            g = CoverageGrid((0.0, 0.0, side_m, side_m), 0.01, passes=passes)
+            for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
+                g.on_pose("r1", x, y, r)
+
+        def batch(passes=passes) -> None:
+            CoverageGrid((0.0, 0.0, side_m, side_m), 0.01, passes=passes).mark_segments(seg, r)
+
+        out[f"poses_per_s_passes{passes}"] = _best_rate(poses, n)
+        out[f"batch_per_s_passes{passes}"] = _best_rate(batch, n)
+    out["poses_counted_vs_not"] = out["poses_per_s_passes2"] / out["poses_per_s_passes1"]
+    out["batch_counted_vs_not"] = out["batch_per_s_passes2"] / out["batch_per_s_passes1"]
+    return {"name": f"coverage {side_m:g} m field", "metrics": out}
+
+
 def _packages(n: int, rng: np.random.Generator) -> list[WorkPackage]:
     out = []
     for k in range(n):
@@ -109,6 +138,7 @@ def _alloc_case(n_packages: int, n_robots: int, rng: np.random.Generator) -> tup
 def run() -> dict[str, Any]:
     rng = np.random.default_rng(0)
     cases = [_fusion_case(side, 20_000, rng) for side in (1.8, 5.0, 20.0)]
+    cases += [_coverage_case(side, 5_000) for side in (1.8, 5.0)]
     alloc_ms = 0.0
     for n_p, n_r in ((50, 5), (500, 10), (500, 50), (2000, 50), (2000, 200)):
         case, ms = _alloc_case(n_p, n_r, rng)

@@ -33,6 +33,7 @@ class Trial:
     scenario: str | None = None  # a scenario file instead of a random field (robots, mines, obstacles unused)
     profile: str = "thesis-robot"  # every robot's (shared/profiles): "thesis-robot-swing" sweeps swinging
     lane_overlap: float | None = None  # the mission's (metres; None: the scenario's default, 0.005)
+    passes: int | None = None  # the mission's detector passes over each point (None: the scenario's, 1)
 
     def __post_init__(self) -> None:
         load_profile(self.profile)  # an unknown name fails here, not in a worker
@@ -45,6 +46,8 @@ class Trial:
             name = f"field-{self.seed}-{self.robots}r-{self.mines}m-{self.obstacles}o"
             if self.profile != "thesis-robot":
                 name = f"{name}-{self.profile.removeprefix('thesis-robot-')}"
+        if self.passes is not None:
+            name = f"{name}-passes{self.passes}"
         return name if self.lane_overlap is None else f"{name}-overlap{self.lane_overlap * 1000:g}mm"
 
 
@@ -82,6 +85,8 @@ def scenario_text(t: Trial) -> str:
     lines += ["[mission]", f'kind = "{t.kind}"', f'planner = "{planner}"']
     if t.lane_overlap is not None:
         lines.append(f"lane_overlap = {t.lane_overlap}")
+    if t.passes is not None:
+        lines.append(f"passes = {t.passes}")
     return "\n".join(lines) + "\n"
 
 
@@ -98,6 +103,8 @@ def trial_scenario(t: Trial) -> Scenario:
         mission = dataclasses.replace(sc.mission, kind=t.kind)
         if t.lane_overlap is not None:
             mission = dataclasses.replace(mission, lane_overlap=t.lane_overlap)
+        if t.passes is not None:
+            mission = dataclasses.replace(mission, passes=t.passes)
         return dataclasses.replace(sc, mission=mission)
     return parse_scenario(tomllib.loads(scenario_text(t)), source=f"<trial {t.name}>")
 
@@ -112,7 +119,8 @@ def run_trial(t: Trial) -> dict:
     doc = score(sc, res.state, res.truth, res.map, wall_time_s=res.wall_time_s, completed=res.state.done)
     doc["mines_run_over_known"] = res.mines_run_over_known
     doc["trial"] = {"seed": t.seed, "robots": t.robots, "mines": t.mines, "obstacles": t.obstacles,
-                    "kind": t.kind, "profile": t.profile, "lane_overlap": sc.mission.lane_overlap}
+                    "kind": t.kind, "profile": t.profile, "lane_overlap": sc.mission.lane_overlap,
+                    "passes": sc.mission.passes}
     doc["free_area_m2"] = round(sc.resolved().free_area_m2(), 4)
     return doc
 

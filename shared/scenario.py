@@ -88,12 +88,19 @@ class RobotSpec:
         return self.link.split(":", 1)[1] if ":" in self.link else None
 
 
+MAX_PASSES = 2  # mission.passes: lanes a third of the swath apart would cost three times the lanes for 0.999
+
+
 @dataclass(frozen=True)
 class MissionSpec:
     kind: str = "sweep"
     planner: str = "astar"
     coverage_target: float = 0.99
     lane_overlap: float = 0.005  # metres of overlap between neighbouring detector swaths
+    # detector passes wanted over every point (1 or 2): with 2 the lanes are half as far apart, so each point
+    # lies under two lanes' footprints, and the coverage target and the gaps count cells passed twice (a pass
+    # finds a mine with probability 0.9, two with 0.99)
+    passes: int = 1
     time_limit_s: float = 1800.0  # simulated seconds before the mission is ended unfinished
     goal_tolerance_m: float = 0.02
     # sweep: "nearest" (each robot the cheapest package away from the others' work) or "regions" (one region
@@ -453,11 +460,14 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
         planner=m.string("planner", "astar", PLANNERS),
         coverage_target=m.number("coverage_target", 0.99, minimum=0.0, maximum=1.0),
         lane_overlap=m.number("lane_overlap", 0.005, minimum=0.0),
+        passes=m.integer("passes", 1, minimum=1),
         time_limit_s=m.number("time_limit_s", 1800.0, positive=True),
         goal_tolerance_m=m.number("goal_tolerance_m", 0.02, positive=True),
         allocation=m.string("allocation", "nearest", ALLOCATIONS),
     )
     m.done()
+    if mission.passes > MAX_PASSES:
+        raise ScenarioError(source, "mission.passes", f"expected 1 to {MAX_PASSES}, got {mission.passes}")
     if mission.kind in ("navigate", "explore"):
         for i, rb in enumerate(robots):
             if rb.goal is None:

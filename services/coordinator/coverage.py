@@ -3,6 +3,12 @@
 Pure numpy. Cell (i, j) has its centre at (x0 + (j + 0.5) cell, y0 + (i + 0.5) cell); row 0 is the lowest y.
 A cell is swept when its centre comes within the footprint radius of the segment between two consecutive
 reported positions of h, so a fast robot leaves no gaps between its poses.
+
+A mission that wants every point passed over more than once (`mission.passes`, SPEC 1's detector sees a mine
+with probability 0.9 per pass) also counts the passes: a cell gets one each time it comes under the footprint
+(within the radius of a segment, not of the segment's start), as the simulator's detector draws once per pass.
+A robot standing still adds none; the cells round the first pose after a jump are not counted (too few, never
+too many).
 """
 
 from __future__ import annotations
@@ -14,12 +20,19 @@ from scipy import ndimage
 
 
 def mark_segments(
-    grid: np.ndarray, origin: tuple[float, float], cell_m: float, segments: np.ndarray, radius_m: float
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    cell_m: float,
+    segments: np.ndarray,
+    radius_m: float,
+    counts: np.ndarray | None = None,
 ) -> int:
     """Set True in `grid` every cell whose centre is within radius_m of one of the segments.
 
     segments: (N, 4) array of (x0, y0, x1, y1), metres. Long segments are cut in pieces no longer than the
     footprint radius, so every piece fits one fixed stencil and the whole batch is one vectorised pass.
+    With `counts` (uint16, the grid's shape), each cell that comes under the footprint along a segment (within
+    radius_m of it, not of its start; none for a segment of no length) gets one more pass.
     Returns the number of cells newly set.
     """
     seg = np.asarray(segments, dtype=float).reshape(-1, 4)
@@ -29,6 +42,9 @@ def mark_segments(
     piece = max(radius_m, cell_m)
     lengths = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
     n_pieces = np.maximum(1, np.ceil(lengths / piece).astype(np.int64))
+    owner = np.arange(len(seg))  # each piece's segment, whose start a pass enters from
+    starts = seg[:, :2].copy()
+    moved = lengths > 1e-9
     if n_pieces.max() > 1:
         idx = np.repeat(np.arange(len(seg)), n_pieces)
         k = np.arange(idx.size) - np.repeat(np.cumsum(n_pieces) - n_pieces, n_pieces)
@@ -37,7 +53,9 @@ def mark_segments(
         s = seg[idx]
         dx, dy = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
         seg = np.column_stack([s[:, 0] + t0 * dx, s[:, 1] + t0 * dy, s[:, 0] + t1 * dx, s[:, 1] + t1 * dy])
+        owner = idx
     ox, oy = origin
+    r2 = radius_m * radius_m + 1e-12
     # stencil around each piece's midpoint cell: reaches half a piece plus the radius, plus one cell of rounding
     half = int(math.ceil((piece / 2 + radius_m) / cell_m)) + 1
     off = np.arange(-half, half + 1)
@@ -55,15 +73,24 @@ def mark_segments(
         px = ox + (jj + 0.5) * cell_m
         py = oy + (ii + 0.5) * cell_m
         d2 = _seg_dist2(px, py, seg[sl])
-        hit = (d2 <= radius_m * radius_m + 1e-12) & (ii >= 0) & (ii < rows) & (jj >= 0) & (jj < cols)
+        hit = (d2 <= r2) & (ii >= 0) & (ii < rows) & (jj >= 0) & (jj < cols)
         ii_b, jj_b = np.broadcast_arrays(ii, jj)
         flat = ii_b[hit] * cols + jj_b[hit]
+        if counts is not None:
+            own = owner[sl]
+            sx, sy = starts[own, 0][:, None, None], starts[own, 1][:, None, None]
+            enter = hit & ((px - sx) ** 2 + (py - sy) ** 2 > r2) & moved[own][:, None, None]
+            key = np.broadcast_to(own[:, None, None], hit.shape)[enter] * (rows * cols) + (ii_b * cols + jj_b)[enter]
+            if key.size:
+                cells = np.unique(key) % (rows * cols)  # a cell once per segment, however many of its pieces
+                np.add.at(counts.reshape(-1), cells, 1)
         if flat.size:
             flat = np.unique(flat)
             g = grid.reshape(-1)
             total_new += int((~g[flat]).sum())
             g[flat] = True
     return total_new
+
 
 
 def _seg_dist2(px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -88,6 +115,7 @@ class CoverageGrid:
         free_mask: np.ndarray | None = None,
         *,
         max_gap_m: float = 0.2,
+        passes: int = 1,
     ):
         self.bounds = tuple(float(b) for b in bounds)
         self.cell_m = float(cell_m)
@@ -103,6 +131,10 @@ class CoverageGrid:
             raise ValueError(f"free_mask shape {self.free.shape} != grid {self.swept.shape}")
         self.max_gap_m = max_gap_m  # two consecutive poses further apart are not joined by a swept segment
         self._last: dict[str, tuple[float, float]] = {}
+        if passes < 1:
+            raise ValueError(f"passes must be at least 1, got {passes}")
+        self.passes = int(passes)  # the detector passes over a cell the mission wants (`done`, `gap_mask`)
+        self.counts = np.zeros((self.rows, self.cols), dtype=np.uint16) if passes > 1 else None
 
     def set_free(self, free_mask: np.ndarray) -> None:
         """Replace the cells that count (e.g. after an obstacle was found)."""
@@ -122,10 +154,10 @@ class CoverageGrid:
             if far.any():  # a jump: mark both ends, not the ground between them
                 ends = np.column_stack([seg[far, 2], seg[far, 3], seg[far, 2], seg[far, 3]])
                 seg = np.vstack([seg[~far], ends, [[xs[0], ys[0], xs[0], ys[0]]]])
-        return mark_segments(self.swept, self.origin, self.cell_m, seg, radius_m)
+        return mark_segments(self.swept, self.origin, self.cell_m, seg, radius_m, self.counts)
 
     def mark_segments(self, segments: np.ndarray, radius_m: float) -> int:
-        return mark_segments(self.swept, self.origin, self.cell_m, segments, radius_m)
+        return mark_segments(self.swept, self.origin, self.cell_m, segments, radius_m, self.counts)
 
     def segment(self, robot: str, x: float, y: float, sweeping: bool = True) -> tuple[float, float, float, float] | None:
         """One reported position of h: the segment swept from this robot's previous one (a point after a
@@ -143,7 +175,7 @@ class CoverageGrid:
         seg = self.segment(robot, x, y, sweeping)
         if seg is None:
             return 0
-        return mark_segments(self.swept, self.origin, self.cell_m, np.array([seg]), radius_m)
+        return mark_segments(self.swept, self.origin, self.cell_m, np.array([seg]), radius_m, self.counts)
 
     def forget(self, robot: str) -> None:
         """A robot gone: its next pose starts a new path."""
@@ -158,11 +190,22 @@ class CoverageGrid:
         n = self.free_cells
         return float((self.swept & self.free).sum()) / n if n else 1.0
 
+    def done(self) -> float:
+        """Share (0..1) of the counted cells passed over as often as the mission wants: `coverage()` with one
+        pass, the cells with `passes` passes or more with more (what the coverage target and gaps go by)."""
+        if self.counts is None:
+            return self.coverage()
+        n = self.free_cells
+        return float(((self.counts >= self.passes) & self.free).sum()) / n if n else 1.0
+
     def gap_mask(self) -> np.ndarray:
-        return self.free & ~self.swept
+        """Counted cells never swept, or swept fewer times than the mission's passes."""
+        if self.counts is None:
+            return self.free & ~self.swept
+        return self.free & (self.counts < self.passes)
 
     def gaps(self, min_cells: int = 1) -> list[np.ndarray]:
-        """Connected components (8-neighbour) of counted, never-swept cells, as (K, 2) arrays of (row, col)."""
+        """Connected components (8-neighbour) of `gap_mask`'s cells, as (K, 2) arrays of (row, col)."""
         lab, n = ndimage.label(self.gap_mask(), structure=np.ones((3, 3), dtype=bool))
         if n == 0:
             return []
@@ -185,3 +228,15 @@ class CoverageGrid:
         if arr.size != self.rows * self.cols:
             raise ValueError(f"coverage blob has {arr.size} cells, grid has {self.rows * self.cols}")
         self.swept = arr.reshape(self.rows, self.cols).astype(bool)
+
+    def counts_bytes(self) -> bytes | None:
+        """The pass counts (uint16, little-endian, row 0 = lowest y), None with one pass (nothing to keep)."""
+        return None if self.counts is None else self.counts.astype("<u2").tobytes()
+
+    def load_counts(self, data: bytes) -> None:
+        if self.counts is None:
+            return
+        arr = np.frombuffer(data, dtype="<u2")
+        if arr.size != self.rows * self.cols:
+            raise ValueError(f"pass-count blob has {arr.size} cells, grid has {self.rows * self.cols}")
+        self.counts = arr.reshape(self.rows, self.cols).astype(np.uint16)

@@ -59,7 +59,7 @@ class Lane:
 class LaneParams:
     """Geometry of the sweep, metres: all from the robot profile and the mission."""
 
-    spacing_m: float  # distance between neighbouring lanes = swath - overlap
+    spacing_m: float  # distance between neighbouring lanes = (swath - overlap) / passes
     detector_radius_m: float
     detector_offset_m: float  # a
     body_radius_m: float
@@ -77,9 +77,11 @@ class LaneParams:
 
     @classmethod
     def from_profile(
-        cls, profile: RobotProfile, lane_overlap_m: float, margin_m: float = 0.022
+        cls, profile: RobotProfile, lane_overlap_m: float, margin_m: float = 0.022, *, passes: int = 1
     ) -> LaneParams:
-        spacing = profile.lane_swath_m - lane_overlap_m
+        """Lanes the lane swath less the overlap apart, divided by `passes` (the mission's detector passes over
+        each point: two puts every point under two lanes' footprints)."""
+        spacing = (profile.lane_swath_m - lane_overlap_m) / max(1, passes)
         if spacing <= 0:
             raise ValueError(
                 f"lane overlap {lane_overlap_m} m must be less than the swath {profile.lane_swath_m} m"

@@ -123,7 +123,7 @@ class Mission:
         self.task_counter = 0
         self.looks: dict[int, int] = {}  # candidate id -> confirm tasks sent
         self.package_of_task: dict[str, int] = {}
-        params = LaneParams.from_profile(self.profile, sc.mission.lane_overlap)
+        params = LaneParams.from_profile(self.profile, sc.mission.lane_overlap, passes=sc.mission.passes)
         self.lanes = LanePlanner(self.bounds, self.cell, sc.known_obstacles, params)
         self.alloc = Allocator(cost_fn=travel_cost)
         self.map = MineMap(self.bounds, self.cell, DetectorModel.from_profile(self.profile))
@@ -143,7 +143,8 @@ class Mission:
         snap = store.load()
         if snap.empty:
             reach = self.lanes.reachable_mask() if self.kind == "sweep" else None
-            self.cov = CoverageGrid(self.bounds, self.cell, reach if reach is not None else self._free_mask())
+            self.cov = CoverageGrid(self.bounds, self.cell, reach if reach is not None else self._free_mask(),
+                                    passes=sc.mission.passes)
             if self.kind == "sweep":
                 plan = self.lanes.plan(len(sc.robots), packages_per_robot=4)
                 self.alloc.add(plan.packages)
@@ -188,9 +189,11 @@ class Mission:
             self.lanes = self.lanes.with_obstacle(Circle(ob[0], ob[1], ob[2], known=True))
         if meta.get("obstacles"):
             reach = self.lanes.reachable_mask()
-        self.cov = CoverageGrid(self.bounds, self.cell, reach)
+        self.cov = CoverageGrid(self.bounds, self.cell, reach, passes=self.scenario.mission.passes)
         if "coverage" in snap.blobs:
             self.cov.load_bytes(snap.blobs["coverage"])
+        if "coverage_passes" in snap.blobs:
+            self.cov.load_counts(snap.blobs["coverage_passes"])
         if "minemap" in snap.blobs:
             self.map = MineMap.from_bytes(snap.blobs["minemap"], self.bounds, self.cell,
                                           DetectorModel.from_profile(self.profile))
@@ -224,6 +227,8 @@ class Mission:
         """Save the coverage grid, the map and the counters (the detections are saved as they come)."""
         with self.store.batch():
             self.store.put_blob("coverage", self.cov.to_bytes())
+            if (counts := self.cov.counts_bytes()) is not None:
+                self.store.put_blob("coverage_passes", counts)
             self.store.put_blob("minemap", self.map.to_bytes())
             self.store.put_meta("task_counter", self.task_counter)
             self.store.put_meta("gap_rounds", self.gap_rounds)
@@ -722,10 +727,10 @@ class Mission:
         waited = (mark is not None and self.stamp_s - mark[1] >= self.GAP_RETRY_S
                   and wall_s - self._gap_wall >= self.GAP_RETRY_WALL_S)
         if (mark is not None and not waited and self.futile_rounds < self.MAX_FUTILE_ROUNDS
-                and self.cov.coverage() - mark[0] < self.GAP_PROGRESS):
+                and self.cov.done() - mark[0] < self.GAP_PROGRESS):
             return None  # waiting to try again (before the costly refresh: this is asked every tick)
         self._refresh_free(mines=True)
-        cov = self.cov.coverage()
+        cov = self.cov.done()
         if cov >= self.scenario.mission.coverage_target:
             return False
         if mark is not None and cov - mark[0] < self.GAP_PROGRESS:
@@ -746,7 +751,7 @@ class Mission:
             return False
         self.alloc.add(pkgs)
         self._save_packages(pkgs)
-        self._event("gaps", f"coverage {self.cov.coverage():.3f}: {len(pkgs)} gap packages", "")
+        self._event("gaps", f"coverage {self.cov.done():.3f}: {len(pkgs)} gap packages", "")
         return True
 
     def _early_gap_work(self) -> bool:
@@ -762,13 +767,13 @@ class Mission:
         idle = [r for r in self.robots.values() if r.alive and (r.task is None or r.task.kind == "home")]
         if not idle:
             return False
-        cov = self.cov.coverage()
+        cov = self.cov.done()
         mark = self._early_mark
         if mark is not None and cov - mark[0] < self.GAP_PROGRESS and self.stamp_s - mark[1] < self.GAP_RETRY_S:
             return False
         self._early_mark = (cov, self.stamp_s)
         self._refresh_free(mines=True)
-        if self.cov.coverage() >= self.scenario.mission.coverage_target:
+        if self.cov.done() >= self.scenario.mission.coverage_target:
             return False
         gaps = self.cov.gaps_to_mask(2)
         c = self.cov
@@ -803,7 +808,7 @@ class Mission:
         package or a piece of one; before it, only the gap packages of the rounds made while the plan's last
         packages were swept (`_early_gap_work`) are dropped, not the plan's packages."""
         if (self.kind != "sweep" or not self.alloc.remaining()
-                or self.cov.coverage() < self.scenario.mission.coverage_target):
+                or self.cov.done() < self.scenario.mission.coverage_target):
             return
         if self.gap_rounds == 0 and not self._early_ids:
             return
@@ -815,7 +820,7 @@ class Mission:
             self.alloc.state[k] = "dropped"
             self.alloc.owner.pop(k, None)
             self.store.set_package(k, "dropped", None)
-        self._event("gaps_done", f"coverage {self.cov.coverage():.3f} reached the target: the {len(left)} gap "
+        self._event("gaps_done", f"coverage {self.cov.done():.3f} reached the target: the {len(left)} gap "
                     "packages left are not needed", "")
         gone = set(left)
         for rs in self.robots.values():

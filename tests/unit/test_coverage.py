@@ -87,3 +87,75 @@ def test_gaps_become_lanes_that_close_them():
         for ln in p.lanes:
             grid.mark_segments(np.array([ln.as_tuple()]), params.detector_radius_m)
     assert grid.coverage() == 1.0
+
+
+def _brute_entries(segments, radius):
+    """Per-cell loop: the passes a cell gets, one per segment whose footprint reaches it and whose start's
+    does not (a segment of no length: none)."""
+    x0, y0, x1, y1 = BOUNDS
+    rows, cols = round((y1 - y0) / CELL), round((x1 - x0) / CELL)
+    out = np.zeros((rows, cols), dtype=int)
+    r2 = radius * radius + 1e-12
+    for ax, ay, bx, by in segments:
+        if (bx - ax) ** 2 + (by - ay) ** 2 <= 1e-18:
+            continue
+        reach = brute([(ax, ay, bx, by)], radius)
+        for i, j in zip(*np.nonzero(reach), strict=True):
+            cx, cy = x0 + (j + 0.5) * CELL, y0 + (i + 0.5) * CELL
+            if (cx - ax) ** 2 + (cy - ay) ** 2 > r2:
+                out[i, j] += 1
+    return out
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.tuples(coord, coord, coord, coord), min_size=1, max_size=4), st.floats(0.01, 0.06))
+def test_pass_counts_match_a_per_cell_count_of_the_footprint_coming_over_each_cell(segments, radius):
+    grid = CoverageGrid(BOUNDS, CELL, passes=2)
+    grid.mark_segments(np.array(segments), radius)
+    assert np.array_equal(grid.counts, _brute_entries(segments, radius))
+    assert np.array_equal(grid.swept, brute(segments, radius))
+
+
+def test_a_lane_is_one_pass_however_many_poses_and_two_lanes_side_by_side_pass_twice_where_they_overlap():
+    """The pose stream of one lane (200 poses, each a short segment) gives each cell under it one pass, not
+    one per pose; standing still adds none; with passes = 2 only the cells under both lanes count as done,
+    the rest are gaps (swept once), and the reported coverage still counts every swept cell."""
+    grid = CoverageGrid(BOUNDS, CELL, passes=2)
+    xs = np.linspace(0.0, 1.0, 200)
+    for x in xs:
+        grid.on_pose("a", float(x), 0.5, 0.025)
+    assert grid.counts.max() == 1
+    # every cell swept is passed once, but for the first pose's disc (no segment entered it)
+    first = brute([(0.0, 0.5, 0.0, 0.5)], 0.025)
+    assert np.array_equal(grid.counts == 1, grid.swept & ~first)
+    for _ in range(20):
+        grid.on_pose("a", 1.0, 0.5, 0.025)
+    assert grid.counts.max() == 1
+    for x in xs[::-1]:
+        grid.on_pose("b", float(x), 0.52, 0.025)
+    twice = grid.counts >= 2
+    assert twice.any() and grid.counts.max() == 2
+    assert grid.done() == twice.sum() / grid.free_cells < grid.coverage()
+    assert np.array_equal(grid.gap_mask(), ~twice)
+    # the counts survive a restart (the store keeps them as a blob of their own)
+    again = CoverageGrid(BOUNDS, CELL, passes=2)
+    again.load_bytes(grid.to_bytes())
+    again.load_counts(grid.counts_bytes())
+    assert np.array_equal(again.counts, grid.counts) and again.done() == grid.done()
+
+
+def test_with_one_pass_done_and_gaps_are_the_swept_cells_and_no_counts_are_kept():
+    grid = CoverageGrid(BOUNDS, CELL)
+    grid.mark_path([0.0, 1.0], [0.5, 0.5], 0.025)
+    assert grid.counts is None and grid.counts_bytes() is None
+    assert grid.done() == grid.coverage() > 0
+    assert np.array_equal(grid.gap_mask(), ~grid.swept)
+
+
+def test_two_passes_put_the_lanes_half_as_far_apart_so_every_point_lies_under_two_footprints():
+    profile = RobotProfile()
+    one = LaneParams.from_profile(profile, 0.005)
+    two = LaneParams.from_profile(profile, 0.005, passes=2)
+    assert two.spacing_m == one.spacing_m / 2
+    # any point between two neighbouring tracks is within the footprint radius of both
+    assert two.spacing_m < profile.detector_radius_m

@@ -472,3 +472,41 @@ def test_gaps_away_from_the_last_packages_go_to_robots_without_work_while_those_
     m.store.close()
     again = Mission(m.scenario, Store(tmp_path / "m.sqlite"))
     assert again._early_ids == m._early_ids
+
+
+def test_with_two_passes_ground_swept_once_is_gap_work_and_the_pass_counts_survive_a_restart(tmp_path):
+    """mission.passes = 2: the plan's lanes are half as far apart, and when they are done the ground the
+    detectors passed over only once goes out as gap lanes (the coverage reported still counts it swept); a
+    coordinator restarted on the same SQLite file keeps the counts, so it does not hand that ground out twice
+    or count it done."""
+    sc = parse_scenario(tomllib.loads(SCENARIO.replace('kind = "sweep"', 'kind = "sweep"\npasses = 2'))).resolved()
+    one = Mission(parse_scenario(tomllib.loads(SCENARIO)).resolved(), Store(tmp_path / "one.sqlite"))
+    m = Mission(sc, Store(tmp_path / "m.sqlite"))
+    assert m.lanes.params.spacing_m == one.lanes.params.spacing_m / 2
+    assert len(m.alloc.packages) >= len(one.alloc.packages)
+    for rid in ("r1", "r2"):
+        m.on_alive(rid, True)
+    m.tick(0.0)
+    for pid in list(m.alloc.packages):  # every package of the plan swept
+        m.alloc.state[pid] = "done"
+        m.alloc.owner.pop(pid, None)
+        m.store.set_package(pid, "done", None)
+    for rs in m.robots.values():
+        rs.task = None
+    m.cov.swept[:] = True
+    m.cov.counts[:] = 2
+    m.cov.counts[20:40, :] = 1  # a band one lane's pass missed
+    assert m.cov.coverage() == 1.0 and m.cov.done() < 0.99
+    m.tick(1.0)
+    assert m.gap_rounds == 1 and not m.done
+    gap = [ln for pid in m.alloc.packages if m.alloc.state[pid] in ("open", "assigned")
+           for ln in m.alloc.packages[pid].lanes]
+    c = m.cov
+    band = (c.origin[1] + 20 * c.cell_m, c.origin[1] + 40 * c.cell_m)
+    assert gap and all(band[0] - 0.03 <= (ln.y0 + ln.y1) / 2 <= band[1] + 0.03 for ln in gap), gap
+    assert m.state().coverage == 1.0
+    m.checkpoint()
+    m.store.close()
+    again = Mission(sc, Store(tmp_path / "m.sqlite"))
+    assert np.array_equal(again.cov.counts, m.cov.counts)
+    assert again.cov.done() == m.cov.done()
