@@ -92,7 +92,6 @@ def mark_segments(
     return total_new
 
 
-
 def _seg_dist2(px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
     """Squared distance from points (N, A, B) to the N segments."""
     ax, ay, bx, by = (seg[:, k, None, None] for k in range(4))
@@ -197,6 +196,12 @@ class CoverageGrid:
             return self.coverage()
         n = self.free_cells
         return float(((self.counts >= self.passes) & self.free).sum()) / n if n else 1.0
+
+    def describe(self) -> str:
+        """The coverage for an event's text: "coverage 0.990", and the share passed as often as wanted."""
+        if self.counts is None:
+            return f"coverage {self.coverage():.3f}"
+        return f"coverage {self.coverage():.3f} ({self.done():.3f} passed {self.passes} times)"
 
     def gap_mask(self) -> np.ndarray:
         """Counted cells never swept, or swept fewer times than the mission's passes."""

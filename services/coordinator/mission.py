@@ -751,7 +751,7 @@ class Mission:
             return False
         self.alloc.add(pkgs)
         self._save_packages(pkgs)
-        self._event("gaps", f"coverage {self.cov.done():.3f}: {len(pkgs)} gap packages", "")
+        self._event("gaps", f"{self.cov.describe()}: {len(pkgs)} gap packages", "")
         return True
 
     def _early_gap_work(self) -> bool:
@@ -795,7 +795,7 @@ class Mission:
         self.alloc.add(pkgs)
         self._save_packages(pkgs)
         self._early_ids.update(p.package_id for p in pkgs)
-        self._event("gaps_early", f"coverage {cov:.3f}: {len(pkgs)} gap packages away from the {len(held)} "
+        self._event("gaps_early", f"{self.cov.describe()}: {len(pkgs)} gap packages away from the {len(held)} "
                     "packages still being swept", "")
         return True
 
@@ -820,7 +820,7 @@ class Mission:
             self.alloc.state[k] = "dropped"
             self.alloc.owner.pop(k, None)
             self.store.set_package(k, "dropped", None)
-        self._event("gaps_done", f"coverage {self.cov.done():.3f} reached the target: the {len(left)} gap "
+        self._event("gaps_done", f"{self.cov.describe()} reached the target: the {len(left)} gap "
                     "packages left are not needed", "")
         gone = set(left)
         for rs in self.robots.values():

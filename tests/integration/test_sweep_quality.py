@@ -5,7 +5,8 @@ the baseline. The missions run in worker processes, two at a time; the table of 
 
 What is asserted is what the product should hold: coverage >= 99 % on every field (the issue's target, held
 since the gap lanes reach beside detected mines), no run over a detected mine, few false alarms and collisions;
-the issue's targets not met yet (mines found >= 98 %, the time ratio <= 1.3) are printed beside them.
+the issue's targets not met yet by one pass (mines found >= 98 %, the time ratio <= 1.3) are printed beside
+them. The same fields with two detector passes over every point (`mission.passes = 2`) must map 98 %.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import pytest
 from services.trials import Trial, run_trials, trial_set
 from tests.conftest import REPO
 
-# the fixtures run 32 whole missions (two workers), about 30 minutes on this machine: `make test-trials` runs
+# the fixtures run 52 whole missions (two workers), about an hour on this machine: `make test-trials` runs
 # them; `make test` runs the arena test below in a separate, quick form
 pytestmark = [pytest.mark.trials, pytest.mark.timeout(3600)]
 
@@ -99,3 +100,23 @@ def test_the_swing_sweep_keeps_the_body_off_ground_no_detector_swept(results, sw
     swing = sum(s["mines_run_over"] for s in swing_results)
     assert swing <= max(2, straight / 10), f"the swing ran over {swing} mines, the straight lanes {straight}"
     assert sum(s["collisions"] for s in swing_results) <= 2
+
+
+@pytest.fixture(scope="module")
+def two_pass_results() -> list[dict]:
+    return run_trials([dataclasses.replace(t, passes=2) for t in trial_set(10)])
+
+
+def test_two_passes_map_the_mines_one_pass_misses(results, two_pass_results):
+    """The same ten fields with `mission.passes = 2` (every point under the detector twice): at least 98 % of
+    the mines mapped over all fields (one pass finds a mine with probability 0.9, two with 0.99), still never
+    over a detected one; the time it costs against one pass is printed."""
+    print("\ntwo passes: field, coverage, found, FA, collisions, run-overs (all / of detected), time (one pass)")
+    for s, one in zip(two_pass_results, results["sweep"], strict=True):
+        print(f"{s['scenario']:32s} {s['coverage']:.3f}  {s['mines_found']:2d}/{s['mines_true']:<2d}  "
+              f"{s['false_alarms']:2d}  {s['collisions']:2d}  {s['mines_run_over']:3d} / {s['mines_run_over_known']}  "
+              f"{s['sim_time_s']:7.1f} ({one['sim_time_s']:7.1f})  {s['completed']}")
+    for s in two_pass_results:
+        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
+    found = sum(s["mines_found"] for s in two_pass_results) / sum(s["mines_true"] for s in two_pass_results)
+    assert found >= 0.98, f"two passes mapped {found:.3f} of the mines"

@@ -335,17 +335,22 @@ def test_a_package_one_robot_could_not_sweep_goes_to_another_and_is_never_counte
     assert any(e.kind == "package_unreachable" for e in m.drain().events)
 
 
-def test_gap_work_left_when_coverage_reaches_the_target_is_dropped_and_the_mission_ends(tmp_path):
-    """Gap rounds are there to bring coverage up to the mission's target. Once it is there, the gap packages
-    still open and the gap tasks robots are on are dropped and the robots park: the mission ends. (They used
-    to be swept to the last: on trial field-3 one robot swept on from 717 to 940 s with coverage past 0.99.)"""
-    m = _started(tmp_path)
-    for pid in list(m.alloc.packages):  # every package of the plan swept
+def _plan_swept(m: Mission) -> None:
+    """Every package of the plan done, every robot without a task."""
+    for pid in list(m.alloc.packages):
         m.alloc.state[pid] = "done"
         m.alloc.owner.pop(pid, None)
         m.store.set_package(pid, "done", None)
     for rs in m.robots.values():
         rs.task = None
+
+
+def test_gap_work_left_when_coverage_reaches_the_target_is_dropped_and_the_mission_ends(tmp_path):
+    """Gap rounds are there to bring coverage up to the mission's target. Once it is there, the gap packages
+    still open and the gap tasks robots are on are dropped and the robots park: the mission ends. (They used
+    to be swept to the last: on trial field-3 one robot swept on from 717 to 940 s with coverage past 0.99.)"""
+    m = _started(tmp_path)
+    _plan_swept(m)
     m.cov.swept[:] = True
     m.cov.swept[20:40, :] = False  # a band the lanes missed
     m.tick(1.0)
@@ -487,12 +492,7 @@ def test_with_two_passes_ground_swept_once_is_gap_work_and_the_pass_counts_survi
     for rid in ("r1", "r2"):
         m.on_alive(rid, True)
     m.tick(0.0)
-    for pid in list(m.alloc.packages):  # every package of the plan swept
-        m.alloc.state[pid] = "done"
-        m.alloc.owner.pop(pid, None)
-        m.store.set_package(pid, "done", None)
-    for rs in m.robots.values():
-        rs.task = None
+    _plan_swept(m)
     m.cov.swept[:] = True
     m.cov.counts[:] = 2
     m.cov.counts[20:40, :] = 1  # a band one lane's pass missed
