@@ -85,6 +85,12 @@ UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its
 OWN_REPORT_MERGE_M = 0.05
 RANGE_GRID_ACCEPT_M = 0.26  # a cell of the range grid with an object's evidence is mapped this near the body
 SONAR_DISC_M = 0.006  # such a cell's disc in the planning grid (its own cell; the inflation does the rest)
+# an echo gives an object's near rim only: transits are planned round a disc this size behind each one (the
+# object's unseen rest). Four cones leave blind sectors between them: a transit planned past the rim alone
+# turned toward the object and met the rest of it there (trial fields 6, 9 and 10, one collision each)
+CAUTION_DISC_M = 0.08
+CAUTION_RANGE_M = 0.35  # echoes this near give caution discs
+CAUTIOUS_TASKS = ("sweep", "confirm", "home")  # the tasks whose transits keep off them
 RANGE_GRID_MAX_TURN_RADPS = 0.2  # readings go into the range grid only driving nearly straight,
 RANGE_GRID_MIN_SPEED_MPS = 0.02  # toward what the cone faces
 VERDICT_WAIT_S = 5.0  # after a look from a box, how long the robot stands waiting for the map's verdict on it
@@ -284,6 +290,11 @@ class AgentCore:
         self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
         self.range_grid = RangeGrid(scenario.field.bounds, scenario.field.cell, profile.range_cone_rad)
+        # the discs behind echoes that transits are planned round (`_caution`), and the cells they cover
+        self.caution: list[tuple[float, float, float, float]] = []  # centre, and the arc point it is behind
+        self.caution_new: list[tuple[float, float]] = []  # added this tick
+        self._transit_cache: tuple[tuple, OccupancyGrid] | None = None  # the last `_transit_grid`, by what made it
+        self._caution_cover = np.zeros(self.grid.occupied.shape, dtype=bool)
         self._range_rebuilt_tick = -10**9
         self.wait_ticks = 0
         self._last_u = 0.0
@@ -1053,7 +1064,7 @@ class AgentCore:
         leg.hops = None
         leg.full_path = None
         if leg.kind == "transit" and leg.approach is not None:
-            hops = self._plan_hops(leg, events)
+            hops = self._cautiously(leg, self._plan_hops, events)
             if hops is None:
                 return False
             leg.hops = deque(hops)
@@ -1062,7 +1073,7 @@ class AgentCore:
             return True
         if leg.kind == "transit":
             leg.start_heading = None
-            path = self._plan(leg, events)
+            path = self._cautiously(leg, self._plan, events)
             if path is None:
                 return False
         else:
@@ -1079,6 +1090,31 @@ class AgentCore:
         if leg.approach is not None:
             leg.end_heading = math.atan2(leg.approach[1], leg.approach[0])
         return True
+
+    def _cautiously(self, leg: Leg, plan, events: list[str]):
+        """With the profile's `transit_caution`, `plan(leg, events)` on the grid with the caution discs
+        (`_transit_grid`) for a sweep's or a look's transit (navigate and explore go as the thesis's robots
+        did); where that finds no way, with
+        the discs that hold the goal left out too (a lane's start beside the object); where that finds none
+        either (an object's assumed rest closing a passage that is there), on the grid alone."""
+        if not self.profile.transit_caution or self.task is None or self.task.kind not in CAUTIOUS_TASKS:
+            return plan(leg, events)
+        a = self.profile.detector_offset_m
+        goal = leg.target if leg.approach is None else (leg.target[0] - a * leg.approach[0],
+                                                        leg.target[1] - a * leg.approach[1])
+        saved = self.grid
+        for spare_goal in (False, True):
+            wary = self._transit_grid(goal, spare_goal=spare_goal)
+            if wary is saved:
+                break
+            self.grid = wary
+            try:
+                out = plan(leg, [])
+            finally:
+                self.grid = saved
+            if out is not None:
+                return out
+        return plan(leg, events)
 
     def _next_hop(self, leg: Leg) -> None:
         """Load the next straight hop of a transit: turn on the spot to its heading, then drive it."""
@@ -1237,6 +1273,8 @@ class AgentCore:
         p = self.profile
         changed = False
         x0, y0, x1, y1 = self.scenario.field.bounds
+        if p.transit_caution:
+            self._caution_from(tel)
         for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
             if not (p.range_min_m <= r <= p.obstacle_report_range_m):
                 continue
@@ -1257,6 +1295,87 @@ class AgentCore:
             detections.append(NewDetection("obstacle", ox, oy, p.obstacle_sample_radius_m * 2, o.sigma_m))
             changed = True
         return self._range_evidence(tel) or changed
+
+    def _caution_from(self, tel: Telemetry) -> None:
+        """Each echo within CAUTION_RANGE_M: the object is somewhere on the cone's arc at that range, and its
+        rest lies beyond. Transits keep clear of a CAUTION_DISC_M disc touching the arc from beyond at its
+        middle and at both edges (`_transit_grid`), where none lies about there already."""
+        o, p = self.odom, self.profile
+        x0, y0, x1, y1 = self.scenario.field.bounds
+        half = p.range_cone_rad / 2
+        for r, mount in zip(tel.ranges_m, p.range_mount_angles_rad, strict=False):
+            if not (p.range_min_m <= r <= CAUTION_RANGE_M):
+                continue
+            ang = o.phi + mount
+            reach = p.body_radius_m + r
+            ex, ey = o.x + reach * math.cos(ang), o.y + reach * math.sin(ang)
+            arc_m = r * math.tan(half)
+            if any(math.hypot(ex - rx, ey - ry) < self._robot_reach(st) + arc_m
+                   for rx, ry, _, st in self.others.values()):
+                continue  # another robot's echo
+            if any(float(s.distance(ex, ey)) < 0.06 for s in self.known_shapes):
+                continue
+            for da in (0.0, -half, half):
+                d = reach + CAUTION_DISC_M
+                cx, cy = o.x + d * math.cos(ang + da), o.y + d * math.sin(ang + da)
+                if x0 < cx < x1 and y0 < cy < y1:
+                    self._add_caution(cx, cy, o.x + reach * math.cos(ang + da), o.y + reach * math.sin(ang + da))
+
+    def _add_caution(self, cx: float, cy: float, ax: float, ay: float) -> None:
+        """A caution disc centred at (cx, cy) behind the arc point (ax, ay), unless another one's centre lies
+        within half a disc of it."""
+        g = self.grid
+        r, c = g.cell_of(cx, cy)
+        if not g.in_bounds_cell(r, c) or self._caution_cover[r, c]:
+            return
+        self.caution.append((cx, cy, ax, ay))
+        self.caution_new.append((cx, cy))
+        k = int(math.ceil(0.5 * CAUTION_DISC_M / g.cell_m))
+        r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, g.rows), max(c - k, 0), min(c + k + 1, g.cols)
+        xx, yy = g.cell_to_world(np.arange(r0, r1)[:, None], np.arange(c0, c1)[None, :])
+        win = self._caution_cover[r0:r1, c0:c1]
+        win[(xx - cx) ** 2 + (yy - cy) ** 2 <= (0.5 * CAUTION_DISC_M) ** 2] = True
+
+    def _transit_grid(self, goal: tuple[float, float], *, spare_goal: bool = False) -> OccupancyGrid:
+        """The planning grid with the caution discs, for a transit from here to `goal` (the grid itself if none
+        apply). Left out: the discs that would hold the body where it stands, those whose arc point a cone has
+        since seen empty (the range grid's evidence there below zero: the object was at the arc's other
+        edge), and with `spare_goal` those that would hold the body at the goal."""
+        o, g = self.odom, self.grid
+        reach = CAUTION_DISC_M + g.inflation_m + g.cell_m
+        rg = self.range_grid
+        discs, kept = [], []
+        for i, (cx, cy, ax, ay) in enumerate(self.caution):
+            if math.hypot(cx - o.x, cy - o.y) <= reach:
+                continue
+            if spare_goal and math.hypot(cx - goal[0], cy - goal[1]) <= reach:
+                continue
+            col, row = int((ax - rg.x0) / rg.cell), int((ay - rg.y0) / rg.cell)
+            if 0 <= row < rg.rows and 0 <= col < rg.cols and rg.logodds[row, col] < 0:
+                continue
+            discs.append(Circle(cx, cy, CAUTION_DISC_M, known=True))
+            kept.append(i)
+        if not discs:
+            return g
+        key = (id(g), g.version, tuple(kept))
+        if self._transit_cache is not None and self._transit_cache[0] == key:
+            return self._transit_cache[1]  # a replan from the same map (a rasterisation is ~10 ms)
+        t = OccupancyGrid.from_shapes(g.bounds, g.cell_m, (*g.shapes, *discs), g.inflation_m, border_m=g.border_m)
+        t.shapes, t.version = g.shapes, g.version  # the safety filter's distances stay the grid's own
+        self._transit_cache = (key, t)
+        return t
+
+    def _caution_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
+        """Does the transit's centre path over the next stretch come within a body of this tick's new caution
+        discs (then it is planned again, round them)?"""
+        if not self.caution_new or leg.kind != "transit" or leg.track is None:
+            return False
+        tr = leg.track
+        s = np.arange(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m) + 1e-9, 0.01)
+        pts = self._centres(tr, s)
+        new = np.asarray(self.caution_new)
+        d2 = ((pts[:, None, :] - new[None, :, :]) ** 2).sum(axis=2)
+        return bool(d2.min() < (CAUTION_DISC_M + self.grid.inflation_m) ** 2)
 
     def _range_evidence(self, tel: Telemetry) -> bool:
         """The front and rear cones' readings, near and far, into the log-odds range grid (sonar.py). The cells
@@ -1545,9 +1664,11 @@ class AgentCore:
                 if self.legs and self.legs[0].track is not None and self.backoff is None:
                     new_path = self._leg_path(self.legs[0])
             else:
+                self.caution_new = []
                 self._ranges(tel, detections)
                 self._stall(detections, events)
-                if self.grid.version != self.checked_version and self.legs and self._blocked_ahead(self.legs[0]):
+                if self.legs and ((self.grid.version != self.checked_version and self._blocked_ahead(self.legs[0]))
+                                  or self._caution_ahead(self.legs[0])):
                     events.append("obstacle on the path: replanning")
                     if not self._detour(self.legs[0], events):
                         self._drop_leg(events)

@@ -283,6 +283,96 @@ def test_a_lane_past_an_unknown_obstacle_at_the_bodys_shoulder_goes_round_it(rad
         assert far > contact_x - 0.25, f"seed {seed}: it stopped at x = {far:.3f}; {run.events['r1'][-6:]}"
 
 
+def _cautious(sc: Scenario) -> Scenario:
+    """A copy of the scenario with its robots' profile's `transit_caution` on (off by default)."""
+    profiles = {r.profile: replace(sc.profile(r), transit_caution=True) for r in sc.robots}
+    return replace(sc, profiles=profiles)
+
+
+FACING = """
+name = "facing"
+[field]
+width = 1.0
+height = 0.6
+[[obstacles]]
+x = 0.5
+y = 0.3
+radius = 0.05
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+def test_an_echo_puts_the_objects_unseen_rest_in_the_way_of_transits_not_lanes():
+    """The front cone's echo from an unknown post: the planning grid maps the echo's point only, the grid a
+    transit is planned on keeps the body off where the rest of the object may be (behind the cone's arc, its
+    middle and both edges): a centre 1 cm clear of the post's true rim beside it is blocked there and not in
+    the planning grid (lanes are cut by the planning grid alone). Discs where the body stands, and behind an
+    arc point since seen empty, are left out."""
+    sc = _cautious(scenario(FACING))
+    r = sc.robots[0]
+    a = AgentCore(r, sc.profile(r), sc)
+    tel = SimCore(sc, seed=0).telemetries()[0]
+    assert 0.27 < tel.ranges_m[0] < 0.31, tel.ranges_m  # the post's near rim, 29 cm ahead of the sensor
+    a._caution_from(tel)
+    assert len(a.caution) == 3, a.caution  # behind the arc's middle and both edges (3.8 cm off the axis)
+    beside = (0.5, 0.3 + 0.05 + a.profile.body_radius_m + 0.01)  # the body's centre 1 cm off the post's rim
+    wary = a._transit_grid((0.9, 0.5))
+    assert bool(wary.is_blocked(*beside)) and not bool(a.grid.is_blocked(*beside))
+    assert bool(wary.is_blocked(0.5, 0.3)) and not bool(a.grid.is_blocked(0.5, 0.3))  # nothing mapped yet
+    # the robot standing where the discs are: they are left out (it is already there)
+    a.odom.x, a.odom.y = a.caution[0][:2]
+    assert a._transit_grid((0.9, 0.5)) is a.grid
+    a.odom.x, a.odom.y = 0.1, 0.3
+    # every arc point seen empty since: no disc left
+    rg = a.range_grid
+    for _cx, _cy, ax, ay in a.caution:
+        rg.logodds[int((ay - rg.y0) / rg.cell), int((ax - rg.x0) / rg.cell)] = -1.0
+    assert a._transit_grid((0.9, 0.5)) is a.grid
+
+
+BESIDE_LANE = """
+name = "beside-lane"
+[field]
+width = 1.4
+height = 0.8
+[[obstacles]]
+x = 0.7
+y = %f
+radius = %f
+[[robots]]
+id = "r1"
+start = [0.15, 0.45, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+@pytest.mark.parametrize(("oy", "radius", "lane_x", "lane_y"),
+                         [(0.30, 0.06, 0.95, 0.12), (0.30, 0.075, 1.05, 0.20), (0.32, 0.075, 0.95, 0.20)])
+def test_a_transit_past_an_unknown_obstacle_seen_at_its_rim_keeps_off_its_unseen_rest(oy, radius, lane_x, lane_y):
+    """The transit to a lane beyond an unknown obstacle: the front cone sees the obstacle's near rim from
+    0.45 m, the replanned way passes it, and four cones leave blind sectors between them (the side cone sees
+    it only abeam). Planned round the rim alone, the body met the obstacle's rest in a blind sector on both
+    seeds of each of these scenes (trial fields 6, 9 and 10 so, one collision each). With the profile's
+    `transit_caution` it must not touch it, and still sweep its lane."""
+    plain = scenario(BESIDE_LANE % (oy, radius))
+    sc = _cautious(plain)
+    task = Task(task_id="t", robot="r1", kind="sweep", lanes=((lane_x, lane_y, lane_x + 0.25, lane_y),))
+    for seed in range(2):
+        run = drive(sc, [task], seed=seed, max_ticks=1200, record=True)
+        assert not run.collisions(), f"seed {seed}: {run.collisions()}; events {run.events['r1'][-6:]}"
+        a = run.agents["r1"]
+        assert a.task_state == "done", f"seed {seed}: {a.task_state}; events {run.events['r1'][-6:]}"
+        far = max(tr["r1"][0] for tr in run.truth)
+        assert far > lane_x + 0.15, f"seed {seed}: the lane was not driven (centre got to x = {far:.3f})"
+    # the scene is one that needs it: without the setting (the default) the body touches the obstacle
+    assert drive(plain, [task], seed=0, max_ticks=1200).collisions()
+
+
 # ----------------------------------------------------------------------------------------------------------
 # mine fields: no run-over of a mine the agent had detected, across 50 seeded runs
 
