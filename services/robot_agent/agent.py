@@ -290,7 +290,8 @@ class AgentCore:
         self.silent: dict[str, tuple[float, float]] = {}
         self.known_shapes = scenario.resolved().known_obstacles
         self.range_grid = RangeGrid(scenario.field.bounds, scenario.field.cell, profile.range_cone_rad)
-        # the discs behind echoes that transits are planned round (`_caution`), and the cells they cover
+        # with `transit_caution`: the discs behind echoes that transits are planned round (`_caution_from`,
+        # `_transit_grid`), and the cells within half a disc of their centres (no other centre goes there)
         self.caution: list[tuple[float, float, float, float]] = []  # centre, and the arc point it is behind
         self.caution_new: list[tuple[float, float]] = []  # added this tick
         self._transit_cache: tuple[tuple, OccupancyGrid] | None = None  # the last `_transit_grid`, by what made it
@@ -1092,12 +1093,12 @@ class AgentCore:
         return True
 
     def _cautiously(self, leg: Leg, plan, events: list[str]):
-        """With the profile's `transit_caution`, `plan(leg, events)` on the grid with the caution discs
-        (`_transit_grid`) for a sweep's or a look's transit (navigate and explore go as the thesis's robots
-        did); where that finds no way, with
-        the discs that hold the goal left out too (a lane's start beside the object); where that finds none
-        either (an object's assumed rest closing a passage that is there), on the grid alone."""
-        if not self.profile.transit_caution or self.task is None or self.task.kind not in CAUTIOUS_TASKS:
+        """`plan(leg, events)`: with the profile's `transit_caution`, for a sweep's, a look's or a way home's
+        transit (navigate and explore go as the thesis's robots did), on the grid with the caution discs
+        (`_transit_grid`); where that finds no way, with the discs that hold the goal left out too (a lane's
+        start beside the object); where that finds none either (an object's assumed rest closing a passage
+        that is there), on the grid alone."""
+        if not self._cautious():
             return plan(leg, events)
         a = self.profile.detector_offset_m
         goal = leg.target if leg.approach is None else (leg.target[0] - a * leg.approach[0],
@@ -1115,6 +1116,10 @@ class AgentCore:
             if out is not None:
                 return out
         return plan(leg, events)
+
+    def _cautious(self) -> bool:
+        """Are this task's transits planned round the caution discs?"""
+        return self.profile.transit_caution and self.task is not None and self.task.kind in CAUTIOUS_TASKS
 
     def _next_hop(self, leg: Leg) -> None:
         """Load the next straight hop of a transit: turn on the spot to its heading, then drive it."""
@@ -1368,7 +1373,7 @@ class AgentCore:
     def _caution_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
         """Does the transit's centre path over the next stretch come within a body of this tick's new caution
         discs (then it is planned again, round them)?"""
-        if not self.caution_new or leg.kind != "transit" or leg.track is None:
+        if not self.caution_new or leg.kind != "transit" or leg.track is None or not self._cautious():
             return False
         tr = leg.track
         s = np.arange(leg.progress_m, min(leg.progress_m + horizon_m, tr.length_m) + 1e-9, 0.01)
