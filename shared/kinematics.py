@@ -99,9 +99,9 @@ class RobotProfile:
     # lie under (services/robot_agent/agent.py `_retrace`)
     way_out_clear_of_mines: bool = True
     # a sweep's transits are planned round discs behind every near echo, the unseen rest of the object whose rim
-    # the cone saw (services/robot_agent/agent.py `_transit_grid`): no collision on the ten trial fields against
-    # 3, but 10 % longer missions; off by default (README: two runs over a mine detected under the body)
-    transit_caution: bool = False
+    # the cone saw (services/robot_agent/agent.py `_transit_grid`): with the region allocation, no collision and
+    # no run over a detected mine on the ten trial fields (5 collisions and 1 such run-over without it, README)
+    transit_caution: bool = True
 
     @property
     def max_wheel_linear_mps(self) -> float:

@@ -103,10 +103,10 @@ class MissionSpec:
     passes: int = 1
     time_limit_s: float = 1800.0  # simulated seconds before the mission is ended unfinished
     goal_tolerance_m: float = 0.02
-    # sweep: "nearest" (each robot the cheapest package away from the others' work) or "regions" (one region
-    # of consecutive packages per robot, the far end of the biggest rest for whoever runs out; see
-    # docs/architecture.md for what each does better)
-    allocation: str = "nearest"
+    # sweep: "regions" (one region of consecutive packages per robot, the far end of the biggest rest for
+    # whoever runs out) or "nearest" (each robot the cheapest package away from the others' work); see
+    # docs/architecture.md for what each does better
+    allocation: str = "regions"
 
 
 @dataclass(frozen=True)
@@ -463,7 +463,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>") -> Scenario:
         passes=m.integer("passes", 1, minimum=1),
         time_limit_s=m.number("time_limit_s", 1800.0, positive=True),
         goal_tolerance_m=m.number("goal_tolerance_m", 0.02, positive=True),
-        allocation=m.string("allocation", "nearest", ALLOCATIONS),
+        allocation=m.string("allocation", "regions", ALLOCATIONS),
     )
     m.done()
     if mission.passes > MAX_PASSES:

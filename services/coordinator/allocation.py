@@ -157,12 +157,15 @@ class Allocator:
 
     def give_next(self, robot: str, xy: tuple[float, float], *, avoid: Sequence[tuple[float, float, float, float]] = (),
                   keep_m: float = 0.0, exclude: Sequence[tuple[float, float, float, float]] = (),
-                  alive: Collection[str] | None = None) -> int | None:
+                  alive: Collection[str] | None = None, loose: Collection[int] = ()) -> int | None:
         """The cheapest open package for the robot. With `avoid` (boxes x0, y0, x1, y1: where the other robots
         are), packages nearer than keep_m to one of them cost more, steeply, so robots spread over the field
         instead of working side by side and meeting at every lane end. Packages nearer than keep_m to a box
         in `exclude` (the other robots' packages) are not given at all: when the work left is all beside
-        someone else's, fewer robots do it rather than jam each other in one corner."""
+        someone else's, fewer robots do it rather than jam each other in one corner. Packages in `loose`
+        (gap work: short lanes scattered over a box that says little about where they lie) are exempt: beside
+        someone else's they only cost more (on trial field-3, two of four robots stood parked for 100 s beside
+        three open gap packages)."""
         held = self.held_by(robot)
         if held is not None:
             return held
@@ -181,7 +184,8 @@ class Allocator:
             cost = cost + scale * np.clip(near / keep_m, 0.0, None)
         if len(exclude) and keep_m > 0:
             gap = np.array([[box_gap(package_box(p), b) for b in exclude] for p in pk]).min(axis=1)
-            cost = np.where(gap < keep_m, np.inf, cost)
+            fixed = np.array([k not in loose for k in ids])
+            cost = np.where((gap < keep_m) & fixed, np.inf, cost)
         k = cheapest(cost)
         if k is None:
             return None

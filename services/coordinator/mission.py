@@ -544,7 +544,9 @@ class Mission:
             return
         pid = self.alloc.give_next(rs.robot, rs.xy, avoid=self._others_work(rs.robot, positions=True),
                                    exclude=self._others_work(rs.robot, positions=False), keep_m=self.keep_m,
-                                   alive={r.robot for r in self.robots.values() if r.alive})
+                                   alive={r.robot for r in self.robots.values() if r.alive},
+                                   # gap work (after the first gap round every package left is some)
+                                   loose=self.alloc.packages if self.gap_rounds > 0 else self._early_ids)
         if pid is not None:
             pkg = self.alloc.packages[pid]
             self.store.set_package(pid, "assigned", rs.robot)

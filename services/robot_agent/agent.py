@@ -658,9 +658,7 @@ class AgentCore:
         """
         o = self.odom
         a = self.profile.detector_offset_m
-        goal = leg.target
-        if leg.approach is not None:
-            goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
+        goal = self._centre_goal(leg)
         goal = self._nearest_free(*goal, search_m=0.03) or goal
         begin = self._start_for(goal, events)
         if begin is None:
@@ -1100,9 +1098,7 @@ class AgentCore:
         that is there), on the grid alone."""
         if not self._cautious():
             return plan(leg, events)
-        a = self.profile.detector_offset_m
-        goal = leg.target if leg.approach is None else (leg.target[0] - a * leg.approach[0],
-                                                        leg.target[1] - a * leg.approach[1])
+        goal = self._centre_goal(leg)
         saved = self.grid
         for spare_goal in (False, True):
             wary = self._transit_grid(goal, spare_goal=spare_goal)
@@ -1116,6 +1112,14 @@ class AgentCore:
             if out is not None:
                 return out
         return plan(leg, events)
+
+    def _centre_goal(self, leg: Leg) -> tuple[float, float]:
+        """Where a transit's body centre goes: a lane's (or look's) start less the detector offset along the
+        approach, h being the point that must be at the start; a goal for h itself without an approach."""
+        if leg.approach is None:
+            return leg.target
+        a = self.profile.detector_offset_m
+        return (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
 
     def _cautious(self) -> bool:
         """Are this task's transits planned round the caution discs?"""
@@ -1142,7 +1146,7 @@ class AgentCore:
         o = self.odom
         a = self.profile.detector_offset_m
         assert leg.approach is not None
-        goal = (leg.target[0] - a * leg.approach[0], leg.target[1] - a * leg.approach[1])
+        goal = self._centre_goal(leg)
         goal = self._nearest_free(*goal, search_m=0.03) or goal
         begin = self._start_for(goal, events)
         if begin is None:

@@ -4,7 +4,8 @@ robot, the coordinator's Mission), and the thesis strategy (each robot explores 
 the baseline. The missions run in worker processes, two at a time; the table of every figure is printed.
 
 What is asserted is what the product should hold: coverage >= 99 % on every field (the issue's target, held
-since the gap lanes reach beside detected mines), no run over a detected mine, few false alarms and collisions;
+since the gap lanes reach beside detected mines), no run over a detected mine, no collision (since the region
+allocation and the transit caution became the defaults), few false alarms;
 the issue's targets not met yet by one pass (mines found >= 98 %, the time ratio <= 1.3) are printed beside
 them. The same fields with two detector passes over every point (`mission.passes = 2`) must map 98 %.
 """
@@ -66,7 +67,7 @@ def test_sweep_on_ten_random_fields_against_the_thesis_baseline(results):
     found = sum(s["mines_found"] for s in sweep) / sum(s["mines_true"] for s in sweep)
     assert found >= 0.85, f"mines found {found:.3f} over all fields"
     collisions = sum(s["collisions"] for s in sweep)
-    assert collisions <= 2, f"{collisions} collisions over ten fields"
+    assert collisions == 0, f"{collisions} collisions over ten fields"
 
 
 def test_sweep_of_the_thesis_arena_two_seeds(results):

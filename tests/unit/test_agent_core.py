@@ -283,9 +283,9 @@ def test_a_lane_past_an_unknown_obstacle_at_the_bodys_shoulder_goes_round_it(rad
         assert far > contact_x - 0.25, f"seed {seed}: it stopped at x = {far:.3f}; {run.events['r1'][-6:]}"
 
 
-def _cautious(sc: Scenario) -> Scenario:
-    """A copy of the scenario with its robots' profile's `transit_caution` on (off by default)."""
-    profiles = {r.profile: replace(sc.profile(r), transit_caution=True) for r in sc.robots}
+def _caution(sc: Scenario, on: bool) -> Scenario:
+    """A copy of the scenario with its robots' profile's `transit_caution` on or off (on by default)."""
+    profiles = {r.profile: replace(sc.profile(r), transit_caution=on) for r in sc.robots}
     return replace(sc, profiles=profiles)
 
 
@@ -312,7 +312,8 @@ def test_an_echo_puts_the_objects_unseen_rest_in_the_way_of_transits_not_lanes()
     middle and both edges): a centre 1 cm clear of the post's true rim beside it is blocked there and not in
     the planning grid (lanes are cut by the planning grid alone). Discs where the body stands, and behind an
     arc point since seen empty, are left out."""
-    sc = _cautious(scenario(FACING))
+    sc = scenario(FACING)
+    assert sc.profile(sc.robots[0]).transit_caution  # the default
     r = sc.robots[0]
     a = AgentCore(r, sc.profile(r), sc)
     tel = SimCore(sc, seed=0).telemetries()[0]
@@ -359,8 +360,8 @@ def test_a_transit_past_an_unknown_obstacle_seen_at_its_rim_keeps_off_its_unseen
     it only abeam). Planned round the rim alone, the body met the obstacle's rest in a blind sector on both
     seeds of each of these scenes (trial fields 6, 9 and 10 so, one collision each). With the profile's
     `transit_caution` it must not touch it, and still sweep its lane."""
-    plain = scenario(BESIDE_LANE % (oy, radius))
-    sc = _cautious(plain)
+    sc = scenario(BESIDE_LANE % (oy, radius))  # the setting is on by default
+    plain = _caution(sc, False)
     task = Task(task_id="t", robot="r1", kind="sweep", lanes=((lane_x, lane_y, lane_x + 0.25, lane_y),))
     for seed in range(2):
         run = drive(sc, [task], seed=seed, max_ticks=1200, record=True)
@@ -369,7 +370,7 @@ def test_a_transit_past_an_unknown_obstacle_seen_at_its_rim_keeps_off_its_unseen
         assert a.task_state == "done", f"seed {seed}: {a.task_state}; events {run.events['r1'][-6:]}"
         far = max(tr["r1"][0] for tr in run.truth)
         assert far > lane_x + 0.15, f"seed {seed}: the lane was not driven (centre got to x = {far:.3f})"
-    # the scene is one that needs it: without the setting (the default) the body touches the obstacle
+    # the scene is one that needs it: without the setting the body touches the obstacle
     assert drive(plain, [task], seed=0, max_ticks=1200).collisions()
 
 

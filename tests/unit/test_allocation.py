@@ -160,3 +160,21 @@ def test_a_lost_robots_region_is_worked_from_both_ends():
     for k in (0, 1, 2, 3):
         alloc2.state[k] = "done"
     assert alloc2.give_next("r1", (0.0, 0.3), alive={"r1", "r2", "r3"}) == 7
+
+
+def test_gap_work_beside_someone_elses_is_given_the_plans_rows_are_not():
+    """A plan's package beside another robot's is not given (two robots on neighbouring full-width rows meet
+    at every lane end); a gap package (`loose`: scattered short lanes, whose bounding box says little about
+    where they lie) is, at a cost that still prefers work away from the others. On trial field-3 two of
+    four robots stood parked for 100 s beside three open gap packages."""
+    alloc = Allocator()
+    alloc.add([package(k, 0.0, 0.1 * k, length=1.0) for k in range(3)])
+    alloc.state[0] = "assigned"
+    alloc.owner[0] = "r1"
+    beside = [package_box(alloc.packages[0])]
+    kw = dict(avoid=beside, exclude=beside, keep_m=0.15)
+    assert alloc.give_next("r2", (0.0, 0.5), **kw) == 2  # the one a keep distance away
+    alloc.state[2] = "done"
+    del alloc.owner[2]
+    assert alloc.give_next("r2", (0.0, 0.5), **kw) is None  # only 1 left, beside r1's rows
+    assert alloc.give_next("r2", (0.0, 0.5), loose={1}, **kw) == 1
