@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 
-from services.coordinator.allocation import package_box
+from services.coordinator.allocation import box_gap, package_box
 from services.coordinator.mission import Mission
 from services.coordinator.store import Store
 from shared.geometry import segment_point_distance
@@ -510,3 +510,19 @@ def test_with_two_passes_ground_swept_once_is_gap_work_and_the_pass_counts_survi
     again = Mission(sc, Store(tmp_path / "m.sqlite"))
     assert np.array_equal(again.cov.counts, m.cov.counts)
     assert again.cov.done() == m.cov.done()
+
+
+def test_gap_packages_side_by_side_go_to_both_robots(tmp_path):
+    """A band of ground the lanes missed becomes gap packages next to each other: both robots get one (a gap
+    package beside another robot's only costs more), where a plan's package beside another's is not given.
+    On trial field-3 two of four robots stood parked for 100 s beside three open gap packages."""
+    m = _started(tmp_path)
+    _plan_swept(m)
+    m.cov.swept[:] = True
+    m.cov.swept[20:40, :] = False  # a band the lanes missed, the field's whole width
+    m.tick(1.0)
+    assert m.gap_rounds == 1
+    held = {r: m.alloc.held_by(r) for r in m.robots}
+    assert all(pid is not None for pid in held.values()), held
+    a, b = (package_box(m.alloc.packages[pid]) for pid in held.values())
+    assert box_gap(a, b) < m.keep_m  # side by side: the plan's rows would not both have been given
