@@ -305,14 +305,16 @@ class FieldMission:
         """Wait until every detection seen on the bus has been acknowledged (a detection made as the mission
         ended is acknowledged after its done state) and every agent's Status says its outbox is empty (an ack
         the watcher heard may be lost on its way to the robot: the robot sends again, with back-off up to
-        5 s), up to timeout_s; True if so."""
+        5 s), and every agent's outbox file holds nothing unacknowledged (a robot still driving to its parking
+        spot after the end can detect: CI read one such detection in an outbox that its Status had not yet
+        counted), up to timeout_s; True if so. Checked at each message the watcher hears."""
         assert self.watch is not None
 
         def settled() -> bool:
             reported = self.outbox_reported()
-            return self.detections_seen() <= self.acks_seen() and all(
-                reported.get(rid, 1) == 0 for rid in self.placement
-            )
+            return (self.detections_seen() <= self.acks_seen()
+                    and all(reported.get(rid, 1) == 0 for rid in self.placement)
+                    and not any(self.outbox_pending().values()))
 
         with self.watch.cond:  # an RLock: detections_seen, acks_seen and outbox_reported take it again
             return self.watch.cond.wait_for(settled, timeout=timeout_s)
