@@ -157,7 +157,8 @@ height = 2.0
 kind = "navigate"
 time_limit_s = 300
 """
-CPU_SAMPLE_S = 0.05  # how often the services' CPU times are read (/proc)
+CPU_SAMPLE_S = 0.2  # how often the services' CPU times are read (/proc): every 50 ms, reading every thread's
+# list of children too, the sampler took a tenth of a core from the mission it measured (2 cores, 11 services)
 
 
 def lockstep_scenario_text(n_agents: int = 8) -> str:
@@ -170,9 +171,9 @@ def lockstep_scenario_text(n_agents: int = 8) -> str:
 
 
 class _CpuSampler:
-    """CPU seconds (user + system) of every process under this one, by service, read from /proc every
-    CPU_SAMPLE_S; `window(t0, t1)` gives each service's CPU spent between two monotonic times (the samples
-    nearest to them; a process that ended keeps its last reading)."""
+    """CPU seconds (user + system) of every child process of this one (the services `swarm up` starts), by
+    service, read from /proc every CPU_SAMPLE_S; `window(t0, t1)` gives each service's CPU spent between two
+    monotonic times (the samples nearest to them; a process that ended keeps its last reading)."""
 
     def __init__(self) -> None:
         import threading
@@ -204,14 +205,11 @@ class _CpuSampler:
     def _loop(self) -> None:
         last: dict[int, float] = {}
         while not self.stop.is_set():
-            stack = self._children(os.getpid())
-            while stack:
-                pid = stack.pop()
-                stack += self._children(pid)
+            for pid in self._children(os.getpid()):
                 try:
                     with open(f"/proc/{pid}/stat") as f:
                         fields = f.read().rsplit(")", 1)[1].split()
-                    if pid not in self.role:
+                    if self.role.get(pid, "other") == "other":  # read again until the child has exec'd its service
                         with open(f"/proc/{pid}/cmdline") as f:
                             argv = f.read().split("\0")
                         self.role[pid] = argv[3] if len(argv) > 3 and argv[1:3] == ["-m", "services.cli"] else "other"

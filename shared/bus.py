@@ -215,15 +215,17 @@ class Bus:
 
         return self._declare(lambda: self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_polled(self, key: str, cls: type[M], *, capacity: int = 256) -> Polled[M]:
+    def subscribe_polled(self, key: str, cls: type[M], *, capacity: int = 256, remote_only: bool = False) -> Polled[M]:
         """A subscription that runs no Python per message: zenoh keeps the last `capacity` samples on `key` in
         a ring (the oldest dropped when full, never blocking zenoh's thread), and `Polled.drain()` decodes
         and returns them when the owner asks. For a stream the owner reads at its own pace (each tick), where
-        a callback per message would cost a thread wake-up and the GIL for every sample."""
+        a callback per message would cost a thread wake-up and the GIL for every sample. `remote_only`: what
+        this session publishes itself on `key` is not delivered to it (an agent's own pose among all robots')."""
         polled: Polled[M] = Polled(self, key, cls)
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
 
         def make() -> Any:
-            sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+            sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity), allowed_origin=origin)
             polled.subscriber = sub
             return sub
 

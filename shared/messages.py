@@ -71,6 +71,10 @@ class Message:
 
 
 def _to_wire(obj) -> list:
+    return obj._fast_to_wire(obj)
+
+
+def _slow_to_wire(obj) -> list:
     out = []
     for name, conv in obj._spec:
         v = getattr(obj, name)
@@ -79,6 +83,18 @@ def _to_wire(obj) -> list:
 
 
 def _from_wire(cls, values, where: str):
+    if type(values) is list and len(values) == len(cls._spec):
+        try:
+            got = cls._fast_from_wire(values)
+        except MessageError:  # a nested record's: the slow path names it from here
+            got = None
+        if got is not None:
+            return got
+    return _slow_from_wire(cls, values, where)
+
+
+def _slow_from_wire(cls, values, where: str):
+    """Every field checked by its converter: the reference, and the path that names what is wrong."""
     spec = cls._spec
     if not isinstance(values, list):
         raise MessageError(where, "", f"expected a list of {len(spec)} fields")
@@ -250,6 +266,64 @@ def _conv_for(tp, meta) -> _Conv:
 REGISTRY: dict[str, type] = {}
 
 
+def _fast_codec(cls) -> None:
+    """Compile the class's codec into two functions of straight-line code (a message a tick per robot made the
+    converters' calls per field a good part of every service's time):
+
+    `_fast_from_wire(values)`: the message, or None when any field is not plainly valid (an int where a float
+    goes, a NaN, anything out of range): `_slow_from_wire` then decides, with its converters (the reference:
+    it accepts what they accept and names what is wrong). `_fast_to_wire(obj)`: the field values as the
+    converters' `to_wire` would give them."""
+    env: dict[str, Any] = {"cls": cls}
+    checks: list[str] = []
+    args: list[str] = []  # the constructor's arguments, in field order
+    wire: list[str] = []
+    for i, (name, conv) in enumerate(cls._spec):
+        v = f"v{i}"
+        env[f"c{i}"] = conv
+        if type(conv) is _Float:
+            checks.append(f"type({v}) is float and {conv.lo!r} <= {v} <= {conv.hi!r}")
+            wire.append(f"float(o.{name})")
+        elif type(conv) is _Int:
+            checks.append(f"type({v}) is int and {conv.lo!r} <= {v} <= {conv.hi!r}")
+            wire.append(f"int(o.{name})")
+        elif type(conv) is _Bool:
+            checks.append(f"type({v}) is bool")
+            wire.append(f"o.{name}")
+        elif type(conv) is _Str:
+            test = f"type({v}) is str and len({v}) <= {conv.maxlen!r}"
+            if conv.choices is not None:
+                env[f"k{i}"] = frozenset(conv.choices)
+                test += f" and {v} in k{i}"
+            checks.append(test)
+            wire.append(f"o.{name}")
+        elif (type(conv) is _Tuple and conv.variable and type(conv.items[0]) is _Float):
+            x = conv.items[0]
+            checks.append(f"type({v}) is list and len({v}) <= {conv.maxlen!r} and "
+                          f"all(type(x) is float and {x.lo!r} <= x <= {x.hi!r} for x in {v})")
+            args.append(f"tuple({v})")
+            wire.append(f"[float(x) for x in o.{name}]")
+            continue
+        else:  # records, optionals, fixed tuples, bytes: their converter (which raises on anything wrong)
+            args.append(f"c{i}.check({v}, {cls.__name__!r}, {name!r})")
+            wire.append(f"c{i}.to_wire(o.{name})")
+            continue
+        args.append(v)
+    unpack = "".join(f"v{i}, " for i in range(len(cls._spec))) + "= values" if cls._spec else "pass"
+    test = " and ".join(checks) or "True"
+    build = ", ".join(args)
+    src = (f"def _fast_from_wire(values):\n"
+           f"    {unpack}\n"
+           f"    if not ({test}):\n"
+           f"        return None\n"
+           f"    return cls({build})\n"
+           f"def _fast_to_wire(o):\n"
+           f"    return [{', '.join(wire)}]\n")
+    exec(compile(src, f"<codec {cls.__name__}>", "exec"), env)
+    cls._fast_from_wire = staticmethod(env["_fast_from_wire"])
+    cls._fast_to_wire = staticmethod(env["_fast_to_wire"])
+
+
 def message(kind: str | None = None):
     """Class decorator: a frozen dataclass with its wire spec; `kind` registers a top-level message."""
 
@@ -257,6 +331,7 @@ def message(kind: str | None = None):
         cls = dataclass(frozen=True, slots=True)(cls)
         hints = get_type_hints(cls)
         cls._spec = [(fl.name, _conv_for(hints[fl.name], dict(fl.metadata))) for fl in fields(cls)]
+        _fast_codec(cls)
         if kind is not None:
             cls.KIND = kind
             if kind in REGISTRY:

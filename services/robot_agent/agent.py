@@ -159,17 +159,13 @@ class TickResult:
     path: np.ndarray | None = None  # a new planned path to publish
 
 
-def _locate_many(tr: PathTrack, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PathTrack.locate for many stations at once: (x, y, beta) arrays (stations clamped to the path)."""
-    p, st = tr.points, tr.station_m
-    s = np.clip(np.asarray(stations, dtype=float).reshape(-1), 0.0, tr.length_m)
-    if len(p) == 1:
-        return np.full(len(s), p[0, 0]), np.full(len(s), p[0, 1]), np.zeros(len(s))
-    i = np.minimum(np.searchsorted(st, s, side="right") - 1, len(p) - 2)
-    i = np.maximum(i, 0)
-    t = (s - st[i]) / (st[i + 1] - st[i])
-    d = p[i + 1] - p[i]
-    return p[i, 0] + t * d[:, 0], p[i, 1] + t * d[:, 1], np.arctan2(d[:, 1], d[:, 0])
+def _locate_many(tr: PathTrack, stations: np.ndarray) -> np.ndarray:
+    """PathTrack.locate for many stations at once: (n, 2) points (stations clamped to the path)."""
+    x, y, _i = tr.locate_many(stations)
+    out = np.empty((len(x), 2))
+    out[:, 0] = x
+    out[:, 1] = y
+    return out
 
 
 def _prune_ends(path: np.ndarray, near_m: float) -> np.ndarray:
@@ -1005,8 +1001,9 @@ class AgentCore:
         held such a robot for good."""
         return min(self._contact_parts(x, y))
 
-    def _contact_parts(self, x: float, y: float) -> tuple[float, float]:
-        """`_contact_distance` in two: (to obstacle cells and the field's edge, to the keep-outs)."""
+    def _contact_parts(self, x: float, y: float, mines: list[tuple[float, float]] | None = None) -> tuple[float, float]:
+        """`_contact_distance` in two: (to obstacle cells and the field's edge, to the keep-outs of `mines`,
+        by default every known mine's)."""
         g = self.grid
         if self._edt_version != g.version:
             kept = [sh for sh in g.shapes if not _is_disc(sh, self.profile.keepout_radius_m)]
@@ -1020,7 +1017,8 @@ class AgentCore:
         x0, y0, x1, y1 = self.scenario.field.bounds
         # the field's edge: not a wall, but not to be crossed; exact, so it gets the cell's worth of margin back
         border = min(x - x0, x1 - x, y - y0, y1 - y) + self.profile.safety_margin_m - 0.005
-        keep = min((math.hypot(x - mx, y - my) for mx, my in self.mines), default=math.inf)
+        keep = min((math.hypot(x - mx, y - my) for mx, my in (self.mines if mines is None else mines)),
+                   default=math.inf)
         return float(min(self._edt[r, c], border)), float(keep - self.profile.keepout_radius_m)
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
@@ -1035,9 +1033,18 @@ class AgentCore:
         slack = min(2.0 * o.sigma_m, 0.004)  # below the planning inflation, or planned paths would stall
         need = self.profile.body_radius_m + self.profile.safety_margin_m + slack
         here = self._contact_distance(o.x, o.y)
-        robots = [(rx, ry) for rx, ry, _p, _st in self.others.values()]  # a silent robot's body is still there
         need_r = 2 * self.profile.body_radius_m + 0.03 + slack
-        here_r = min((math.hypot(rx - o.x, ry - o.y) for rx, ry in robots), default=math.inf)
+        # the arc ahead is |u| t_stop long: robots and mines further than that beyond what would stop the
+        # robot cannot stop it, and are left out of the steps (the same answer, for less work a step)
+        reach = abs(u) * t_stop + 1e-6
+        dist = [(math.hypot(rx - o.x, ry - o.y), rx, ry) for rx, ry, _p, _st in self.others.values()]
+        # a silent robot's body is still there
+        here_r = min((d for d, _x, _y in dist), default=math.inf)
+        robots = [(rx, ry) for d, rx, ry in dist if d < need_r + reach]
+        mines = None
+        if self.retrace_floor is None:  # (a retrace compares the keep-outs with its floor: all of them)
+            far = need + self.profile.keepout_radius_m + reach
+            mines = [(mx, my) for mx, my in self.mines if math.hypot(mx - o.x, my - o.y) < far]
         x, y, phi = o.x, o.y, o.phi
         steps = 4
         dt = t_stop / steps
@@ -1045,7 +1052,7 @@ class AgentCore:
             phi += w * dt
             x += u * dt * math.cos(phi)
             y += u * dt * math.sin(phi)
-            ahead_o, ahead_k = self._contact_parts(x, y)
+            ahead_o, ahead_k = self._contact_parts(x, y, mines)
             ahead = min(ahead_o, ahead_k)
             f = self.retrace_floor
             if ahead < need and ahead < here - 1e-6 and (f is None or ahead_o < f[0] or ahead_k < f[1]):
@@ -1194,8 +1201,16 @@ class AgentCore:
         """Where the body centre will be when h is at these stations: one detector offset behind, along the
         path (the grid is the centre's free space; h itself may go nearer the border than the body)."""
         a = self.profile.detector_offset_m
-        x, y, beta = _locate_many(tr, stations)
-        return np.column_stack([x - a * np.cos(beta), y - a * np.sin(beta)])
+        x, y, i = tr.locate_many(stations)
+        out = np.empty((len(x), 2))
+        if len(tr.points) == 1:  # no direction: cos 0 = 1, sin 0 = 0
+            out[:, 0] = x - a
+            out[:, 1] = y
+            return out
+        cos_b, sin_b = tr.segments[6:]
+        out[:, 0] = x - a * cos_b[i]
+        out[:, 1] = y - a * sin_b[i]
+        return out
 
     def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
         if leg.track is None or leg.track.length_m < 1e-6:
@@ -1229,7 +1244,7 @@ class AgentCore:
             return False
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = np.column_stack(_locate_many(tr, s)[:2])
+        pts = _locate_many(tr, s)
         centres = self._centres(tr, s)
         free = np.asarray(self.grid.is_free(centres[:, 0], centres[:, 1]), dtype=bool)
         blocked_idx = np.flatnonzero(~free)
@@ -2077,7 +2092,7 @@ class AgentCore:
         if tr is None:
             return leg.progress_m
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = np.vstack([np.column_stack(_locate_many(tr, s)[:2]), self._centres(tr, s)])
+        pts = np.vstack([_locate_many(tr, s), self._centres(tr, s)])
         r, c = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
         ok = self.grid.in_bounds_cell(r, c)
         # a margin for the drift until the next look (ten ticks at the swept speed: 2.5 mm)
@@ -2104,7 +2119,7 @@ class AgentCore:
         if len(s) < 2:
             return leg.progress_m
         hx, hy = self.odom.h
-        pts = np.column_stack(_locate_many(tr, s)[:2])
+        pts = _locate_many(tr, s)
         i = int(np.argmin(np.hypot(pts[:, 0] - hx, pts[:, 1] - hy)))
         return float(s[i]) if i > 0 else leg.progress_m
 

@@ -38,6 +38,7 @@ class Outbox:
         )
         self.db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
                         "phi REAL, distance_m REAL, task_id TEXT)")
+        self._saved: tuple | None = None  # the pose row last written
         row = self.db.execute("SELECT COALESCE(MAX(seq), -1) FROM outbox").fetchone()
         self.next_seq = int(row[0]) + 1
         self.pending: dict[int, Pending] = {}
@@ -77,9 +78,14 @@ class Outbox:
             return len(self.pending)
 
     def save_pose(self, x: float, y: float, phi: float, distance_m: float, task_id: str) -> None:
+        """The robot's pose now (every tick; a robot standing still writes nothing)."""
+        row = (x, y, phi, distance_m, task_id)
         with self.lock:
+            if row == self._saved:
+                return
             self.db.execute("INSERT OR REPLACE INTO pose (id, x, y, phi, distance_m, task_id) VALUES (0, ?, ?, ?, ?, ?)",
-                            (x, y, phi, distance_m, task_id))
+                            row)
+            self._saved = row
 
     def load_pose(self) -> tuple[float, float, float, float] | None:
         row = self.db.execute("SELECT x, y, phi, distance_m FROM pose WHERE id = 0").fetchone()

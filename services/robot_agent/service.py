@@ -68,8 +68,8 @@ class AgentService:
         bus.subscribe(k.robot(robot_id, "task"), Task, self._on_task)
         bus.subscribe(k.robot(robot_id, "ack"), DetectionAck, self._on_ack)
         # the others' poses are read at each tick (and while the link is silent), not a callback per pose: with
-        # 8 robots at 10 Hz a callback each was most of an agent's CPU in lockstep
-        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose)
+        # 8 robots at 10 Hz a callback each was most of an agent's CPU in lockstep; its own are not delivered
+        self.poses = bus.subscribe_polled(k.all_robots("pose"), Pose, remote_only=True)
         bus.subscribe(k.map_update, MapUpdate, self._on_map)
         bus.watch(k.alive("coordinator"), self._on_coordinator_token)
         bus.token(k.alive_robot(robot_id))

@@ -121,6 +121,48 @@ def test_ten_thousand_garbage_payloads_raise_only_message_error():
     assert raised > 5000  # most garbage is refused (some mutations stay valid by chance)
 
 
+def _outcome(decode, payload):
+    try:
+        return "ok", decode(payload)
+    except MessageError as e:
+        return "error", str(e)
+
+
+def test_the_compiled_codec_decides_as_the_converters_do():
+    """shared/messages.py compiles each message's codec (`_fast_codec`); on valid messages and 10,000 garbage
+    payloads its decoding gives what the per-field converters give (the same message, or the same error), and
+    its encoding the same bytes."""
+    rng = random.Random(99)
+    classes = [cls for _, cls in ALL]
+
+    examples = {cls: [_example(cls, rng) for _ in range(5)] for cls in classes}
+    agreed = fast = 0
+    for n in range(10_000):
+        cls = classes[n % len(classes)]
+        msg = rng.choice(examples[cls])
+        assert msg.encode() == msgpack.packb([SCHEMA_VERSION, cls.KIND, M._slow_to_wire(msg)], use_bin_type=True)
+        r = rng.random()
+        if r < 0.2:
+            payload = msg.encode()
+        elif r < 0.7:
+            payload = _mutate(rng, msg.encode())
+        else:
+            payload = _structured_garbage(rng, cls)
+        try:
+            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+        except Exception:
+            continue
+        if not (isinstance(obj, list) and len(obj) == 3 and obj[0] == SCHEMA_VERSION and obj[1] == cls.KIND):
+            continue
+        values = obj[2]
+        got = _outcome(cls.decode, payload)
+        want = _outcome(lambda _p, cls=cls, values=values: M._slow_from_wire(cls, values, cls.__name__), payload)
+        assert got == want, (cls.__name__, values)
+        agreed += 1
+        fast += type(values) is list and len(values) == len(cls._spec) and got[0] == "ok"
+    assert agreed > 3000 and fast > 1000
+
+
 def test_error_names_message_field_and_problem():
     payload = msgpack.packb([SCHEMA_VERSION, "command", ["r1", 3, math.nan, 0.0]])
     with pytest.raises(MessageError) as e:

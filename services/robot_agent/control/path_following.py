@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,6 +40,31 @@ class PathTrack:
     @property
     def length_m(self) -> float:
         return float(self.station_m[-1])
+
+    @cached_property
+    def segments(self) -> tuple[np.ndarray, ...]:
+        """Per segment i (points i to i+1): start x, start y, dx, dy, length in station, direction beta, and
+        cos and sin of beta; computed once, for `locate_many` every tick."""
+        p, st = self.points, self.station_m
+        d = p[1:] - p[:-1]
+        beta = np.arctan2(d[:, 1], d[:, 0])
+        return (np.ascontiguousarray(p[:-1, 0]), np.ascontiguousarray(p[:-1, 1]), np.ascontiguousarray(d[:, 0]),
+                np.ascontiguousarray(d[:, 1]), st[1:] - st[:-1], beta, np.cos(beta), np.sin(beta))
+
+    def locate_many(self, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`locate` for many stations at once (clamped to the path): x, y and the segment index as arrays
+        (beta, cos and sin of beta are `segments[5:]` at that index)."""
+        s = np.asarray(stations, dtype=float).reshape(-1)
+        if len(self.points) == 1:
+            n = len(s)
+            return np.full(n, self.points[0, 0]), np.full(n, self.points[0, 1]), np.zeros(n, dtype=np.intp)
+        x0, y0, dx, dy, seg, _b, _c, _s = self.segments
+        s = np.minimum(np.maximum(s, 0.0), self.station_m[-1])
+        i = np.searchsorted(self.station_m, s, side="right") - 1
+        np.minimum(i, len(x0) - 1, out=i)
+        np.maximum(i, 0, out=i)
+        t = (s - self.station_m[i]) / seg[i]
+        return x0[i] + t * dx[i], y0[i] + t * dy[i], i
 
     def locate(self, s_m: float) -> tuple[float, float, float, int]:
         """(x, y, beta, segment index) of the point at arc length s_m (clamped to the path)."""
