@@ -53,6 +53,7 @@ class SimService:
         self.opts = opts
         self.core = SimCore(scenario, seed=opts.seed)
         self.robots = list(self.core.robots)
+        self.robot_ids = frozenset(self.robots)
         self.period_s = scenario.profile(scenario.robots[0]).control_period_s
         self.alive: set[str] = set()
         self.steered = False  # a robot has been alive since the world last ran on with none
@@ -63,8 +64,9 @@ class SimService:
         self.cond = threading.Condition()
         self.stop = threading.Event()
         self.mission_done = False
-        for rid in self.robots:
-            bus.subscribe(self.keys.robot(rid, "cmd"), Command, self._on_command)
+        # one subscription for every robot's commands: one thread takes a tick's answers one after the other
+        # (one per robot woke eight threads a tick, each in turn for the GIL)
+        bus.subscribe(self.keys.all_robots("cmd"), Command, self._on_command)
         bus.watch(self.keys.alive_robots, self._on_alive)
         bus.subscribe(self.keys.mission_state, MissionState, self._on_mission)
         bus.queryable(self.keys.sim_world, self._world_query)
@@ -134,6 +136,9 @@ class SimService:
 
     def _on_command(self, cmd: Command, key: str) -> None:
         rid = key.split("/")[-2]
+        if rid not in self.robot_ids:
+            self.bus.stats.rejected[key] += 1
+            return  # not a robot of this world (another scenario's on the same fleet)
         if cmd.robot != rid:
             self.bus.stats.rejected[key] += 1
             log.warning("command for %s published on %s's key: refused", cmd.robot, rid)
