@@ -2,10 +2,17 @@
 
 Also keeps the robot's last pose, so an agent restarted mid-mission (kill -9) goes on from where its robot is.
 Sequence numbers continue across restarts, so (robot, seq) stays unique.
+
+The pose, written every tick, has a SQLite file of its own beside the outbox's (`<outbox>-pose.sqlite`): one
+row, no journal, no sync, held by this process alone. A write is then one page written in place (about a third
+of the outbox's WAL commit, which was a tenth of an agent's CPU in lockstep); a kill -9 cannot tear it (the
+write completes or is not made), and a file left unreadable (a power cut mid-write) is started afresh: the pose
+is a convenience for a restart, the detections are what must not be lost, and they stay in the WAL file.
 """
 
 from __future__ import annotations
 
+import logging
 import sqlite3
 import threading
 from dataclasses import dataclass
@@ -13,6 +20,7 @@ from pathlib import Path
 
 from shared.messages import Detection
 
+log = logging.getLogger("swarm.agent.outbox")
 BACKOFF_START_S = 0.5
 BACKOFF_MAX_S = 5.0
 
@@ -36,8 +44,8 @@ class Outbox:
         self.db.execute(
             "CREATE TABLE IF NOT EXISTS outbox (seq INTEGER PRIMARY KEY, payload BLOB NOT NULL, acked INTEGER NOT NULL)"
         )
-        self.db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
-                        "phi REAL, distance_m REAL, task_id TEXT)")
+        self.pose_path = Path(path).with_name(Path(path).stem + "-pose.sqlite")
+        self.pose_db = self._open_pose()
         self._saved: tuple | None = None  # the pose row last written
         row = self.db.execute("SELECT COALESCE(MAX(seq), -1) FROM outbox").fetchone()
         self.next_seq = int(row[0]) + 1
@@ -77,20 +85,43 @@ class Outbox:
         with self.lock:
             return len(self.pending)
 
+    def _open_pose(self) -> sqlite3.Connection:
+        """The pose file, opened for this process alone (a file that cannot be read is started afresh)."""
+        for attempt in (0, 1):
+            db = sqlite3.connect(str(self.pose_path), check_same_thread=False, isolation_level=None, timeout=1.0)
+            try:
+                db.execute("PRAGMA locking_mode=EXCLUSIVE")
+                db.execute("PRAGMA journal_mode=OFF")
+                db.execute("PRAGMA synchronous=OFF")
+                db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
+                           "phi REAL, distance_m REAL, task_id TEXT)")
+                db.execute("SELECT COUNT(*) FROM pose").fetchone()
+                return db
+            except sqlite3.DatabaseError as e:
+                db.close()
+                if attempt or isinstance(e, sqlite3.OperationalError):  # locked (another agent of this robot?), I/O
+                    raise
+                log.warning("%s: the saved pose in %s cannot be read (%s): starting without it", self.robot,
+                            self.pose_path, e)
+                self.pose_path.unlink(missing_ok=True)
+        raise AssertionError("unreachable")
+
     def save_pose(self, x: float, y: float, phi: float, distance_m: float, task_id: str) -> None:
         """The robot's pose now (every tick; a robot standing still writes nothing)."""
         row = (x, y, phi, distance_m, task_id)
         with self.lock:
             if row == self._saved:
                 return
-            self.db.execute("INSERT OR REPLACE INTO pose (id, x, y, phi, distance_m, task_id) VALUES (0, ?, ?, ?, ?, ?)",
-                            row)
+            self.pose_db.execute("INSERT OR REPLACE INTO pose (id, x, y, phi, distance_m, task_id) "
+                                 "VALUES (0, ?, ?, ?, ?, ?)", row)
             self._saved = row
 
     def load_pose(self) -> tuple[float, float, float, float] | None:
-        row = self.db.execute("SELECT x, y, phi, distance_m FROM pose WHERE id = 0").fetchone()
+        with self.lock:
+            row = self.pose_db.execute("SELECT x, y, phi, distance_m FROM pose WHERE id = 0").fetchone()
         return None if row is None else (float(row[0]), float(row[1]), float(row[2]), float(row[3]))
 
     def close(self) -> None:
         with self.lock:
             self.db.close()
+            self.pose_db.close()

@@ -345,7 +345,8 @@ class FieldMission:
 
         out = {}
         for rid in self.placement:
-            files = list((self.state_dir / rid).glob("*.sqlite"))
+            # the outbox files, not the pose files beside them (services/robot_agent/outbox.py)
+            files = [f for f in (self.state_dir / rid).glob("*.sqlite") if not f.name.endswith("-pose.sqlite")]
             n = 0
             for f in files:
                 with sqlite3.connect(f) as db:
