@@ -173,6 +173,36 @@ def test_polled_subscription_keeps_samples_for_drain_in_order_and_rejects(bus: B
         assert [m.tick for m, _ in polled.drain()] == [5000]
 
 
+def test_a_remote_only_polled_subscription_gets_the_others_samples_not_its_own(bus: Bus, zopts):
+    """An agent's read of every robot's pose (`remote_only`): what its own session publishes on the key is not
+    delivered to it; what others publish is. A callback subscription of the same session, which gets both, is
+    the event the test waits on."""
+    k = bus.keys
+
+    def pose(robot: str, tick: int) -> Pose:
+        return Pose(robot=robot, tick=tick, stamp_s=0.1 * tick, x=0.01 * tick, y=0.0, phi=0.0)
+
+    with Bus(zopts, name="agent-r1") as agent:
+        polled = agent.subscribe_polled(k.all_robots("pose"), Pose, remote_only=True)
+        cb, _wait, got, cond = _collector()
+        agent.subscribe(k.all_robots("pose"), Pose, cb)
+        for i in range(100):  # until the declarations have reached the router
+            bus.put(k.robot("r2", "pose"), pose("r2", i))
+            if got:
+                break
+            time.sleep(0.05)
+        with cond:
+            assert cond.wait_for(lambda: any(m.tick == i for m, _ in got), timeout=5.0)
+        polled.drain()
+        for t in range(1000, 1005):
+            agent.put(k.robot("r1", "pose"), pose("r1", t))
+            bus.put(k.robot("r2", "pose"), pose("r2", t))
+        with cond:
+            assert cond.wait_for(lambda: {(m.robot, m.tick) for m, _ in got} >= {("r1", 1004), ("r2", 1004)}, 5.0)
+        drained = polled.drain()
+        assert [(m.robot, m.tick) for m, _ in drained] == [("r2", t) for t in range(1000, 1005)], drained
+
+
 def test_a_coordinator_started_while_robots_are_alive_takes_their_tokens_from_the_history(bus: Bus, zopts, tmp_path):
     """The liveliness history comes on zenoh's thread while the service is still being built: every handler
     must find what it uses (a fault run in CI lost r1's token to an AttributeError, the pose ring declared after

@@ -118,3 +118,19 @@ def test_smoothed_right_angles_are_followed_closer_and_speed_cap_holds():
     assert cross_track(hs, RIGHT_ANGLE) < 0.012
     step_speed = np.hypot(*np.diff(hs, axis=0).T) / TS
     assert step_speed.max() <= cap * 1.05  # h moves no faster than the cap (Euler discretisation aside)
+
+
+def test_locate_many_is_locate_at_every_station():
+    """PathTrack.locate_many (the agent's look along its path, several times a tick) gives locate's point and
+    segment at every station, clamped at both ends, on a random polyline and on a single point."""
+    rng = np.random.default_rng(7)
+    track = PathTrack.from_points(np.cumsum(rng.normal(0.0, 0.1, (30, 2)), axis=0))
+    stations = np.concatenate([rng.uniform(-0.5, track.length_m + 0.5, 500), track.station_m, [0.0, track.length_m]])
+    x, y, i = track.locate_many(stations)
+    for s, xs, ys, seg in zip(stations, x, y, i, strict=True):
+        px, py, beta, k = track.locate(float(s))
+        assert (xs, ys, seg) == (px, py, k)
+        assert track.segments[5][seg] == beta
+    one = PathTrack.from_points([[0.3, 0.4]])
+    x, y, i = one.locate_many(np.array([-1.0, 0.0, 2.0]))
+    assert list(x) == [0.3] * 3 and list(y) == [0.4] * 3 and list(i) == [0] * 3

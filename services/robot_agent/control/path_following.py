@@ -51,7 +51,7 @@ class PathTrack:
         return (np.ascontiguousarray(p[:-1, 0]), np.ascontiguousarray(p[:-1, 1]), np.ascontiguousarray(d[:, 0]),
                 np.ascontiguousarray(d[:, 1]), st[1:] - st[:-1], beta, np.cos(beta), np.sin(beta))
 
-    def locate_many(self, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def locate_many(self, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`locate` for many stations at once (clamped to the path): x, y and the segment index as arrays
         (beta, cos and sin of beta are `segments[5:]` at that index)."""
         s = np.asarray(stations, dtype=float).reshape(-1)
