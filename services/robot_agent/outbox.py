@@ -5,9 +5,11 @@ Sequence numbers continue across restarts, so (robot, seq) stays unique.
 
 The pose, written every tick, has a SQLite file of its own beside the outbox's (`<outbox>-pose.sqlite`): one
 row, no journal, no sync, held by this process alone. A write is then one page written in place (about a third
-of the outbox's WAL commit, which was a tenth of an agent's CPU in lockstep); a kill -9 cannot tear it (the
-write completes or is not made), and a file left unreadable (a power cut mid-write) is started afresh: the pose
-is a convenience for a restart, the detections are what must not be lost, and they stay in the WAL file.
+of the outbox's WAL commit, which was about a tenth of an agent's callback thread in lockstep); after a kill -9
+it holds the row of the last write or of the one before (the row's page is written in one call), and a file
+left unreadable (a power cut mid-write) is started afresh: the pose is a convenience for a restart, the
+detections are what must not be lost, and they stay in the outbox's WAL file. (A pose saved by a version that
+kept it in the outbox's file is not read.)
 """
 
 from __future__ import annotations
