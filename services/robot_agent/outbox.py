@@ -23,6 +23,7 @@ from pathlib import Path
 from shared.messages import Detection
 
 log = logging.getLogger("swarm.agent.outbox")
+POSE_SUFFIX = "-pose.sqlite"  # the pose file: the outbox file's name with this in place of ".sqlite"
 BACKOFF_START_S = 0.5
 BACKOFF_MAX_S = 5.0
 
@@ -46,7 +47,7 @@ class Outbox:
         self.db.execute(
             "CREATE TABLE IF NOT EXISTS outbox (seq INTEGER PRIMARY KEY, payload BLOB NOT NULL, acked INTEGER NOT NULL)"
         )
-        self.pose_path = Path(path).with_name(Path(path).stem + "-pose.sqlite")
+        self.pose_path = Path(path).with_name(Path(path).stem + POSE_SUFFIX)
         self.pose_db = self._open_pose()
         self._saved: tuple | None = None  # the pose row last written
         row = self.db.execute("SELECT COALESCE(MAX(seq), -1) FROM outbox").fetchone()
@@ -88,25 +89,31 @@ class Outbox:
             return len(self.pending)
 
     def _open_pose(self) -> sqlite3.Connection:
-        """The pose file, opened for this process alone (a file that cannot be read is started afresh)."""
-        for attempt in (0, 1):
-            db = sqlite3.connect(str(self.pose_path), check_same_thread=False, isolation_level=None, timeout=1.0)
-            try:
-                db.execute("PRAGMA locking_mode=EXCLUSIVE")
-                db.execute("PRAGMA journal_mode=OFF")
-                db.execute("PRAGMA synchronous=OFF")
-                db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
-                           "phi REAL, distance_m REAL, task_id TEXT)")
-                db.execute("SELECT COUNT(*) FROM pose").fetchone()
-                return db
-            except sqlite3.DatabaseError as e:
-                db.close()
-                if attempt or isinstance(e, sqlite3.OperationalError):  # locked (another agent of this robot?), I/O
-                    raise
-                log.warning("%s: the saved pose in %s cannot be read (%s): starting without it", self.robot,
-                            self.pose_path, e)
-                self.pose_path.unlink(missing_ok=True)
-        raise AssertionError("unreachable")
+        """The pose file, opened for this process alone; a file that is not a readable database is started
+        afresh (one locked by another agent of this robot, or an I/O error, raises)."""
+        try:
+            return self._connect_pose()
+        except sqlite3.OperationalError:
+            raise
+        except sqlite3.DatabaseError as e:
+            log.warning("%s: the saved pose in %s cannot be read (%s): starting without it", self.robot,
+                        self.pose_path, e)
+            self.pose_path.unlink(missing_ok=True)
+            return self._connect_pose()
+
+    def _connect_pose(self) -> sqlite3.Connection:
+        db = sqlite3.connect(str(self.pose_path), check_same_thread=False, isolation_level=None, timeout=1.0)
+        try:
+            db.execute("PRAGMA locking_mode=EXCLUSIVE")
+            db.execute("PRAGMA journal_mode=OFF")
+            db.execute("PRAGMA synchronous=OFF")
+            db.execute("CREATE TABLE IF NOT EXISTS pose (id INTEGER PRIMARY KEY CHECK (id = 0), x REAL, y REAL, "
+                       "phi REAL, distance_m REAL, task_id TEXT)")
+            db.execute("SELECT COUNT(*) FROM pose").fetchone()
+        except sqlite3.DatabaseError:
+            db.close()
+            raise
+        return db
 
     def save_pose(self, x: float, y: float, phi: float, distance_m: float, task_id: str) -> None:
         """The robot's pose now (every tick; a robot standing still writes nothing)."""

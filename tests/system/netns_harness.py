@@ -343,10 +343,12 @@ class FieldMission:
         """Unacknowledged detections left in each agent's outbox (its SQLite file)."""
         import sqlite3
 
+        from services.robot_agent.outbox import POSE_SUFFIX
+
         out = {}
         for rid in self.placement:
-            # the outbox files, not the pose files beside them (services/robot_agent/outbox.py)
-            files = [f for f in (self.state_dir / rid).glob("*.sqlite") if not f.name.endswith("-pose.sqlite")]
+            # the outbox files, not the pose files beside them
+            files = [f for f in (self.state_dir / rid).glob("*.sqlite") if not f.name.endswith(POSE_SUFFIX)]
             n = 0
             for f in files:
                 with sqlite3.connect(f) as db:
