@@ -101,19 +101,22 @@ def test_redeclared_subscriptions_and_queryables_go_on_exactly_once(bus: Bus, zo
     with Bus(zopts, name="listener") as listener:
         listener.subscribe(listener.keys.mission_state, MissionState, on_state)
         listener.queryable(listener.keys.map_snapshot + "x", lambda k, p: _state(0, 1.0))
-        bus.put(bus.keys.mission_state, _state(1))
-        with cond:
-            assert cond.wait_for(lambda: 1 in got, timeout=5.0)
+
+        def put_until_one_comes(k: int) -> int:
+            """Publish k, k+1, ... until one arrives: the subscriber's declaration has reached the router
+            (those published before it went nowhere). Returns the one that came."""
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                bus.put(bus.keys.mission_state, _state(k))
+                with cond:
+                    if cond.wait_for(lambda k=k: k in got, timeout=0.2):
+                        return k
+                k += 1
+            raise AssertionError(f"nothing came on {bus.keys.mission_state} in 5 s (published up to {k - 1})")
+
+        put_until_one_comes(1)
         assert listener.redeclare() == 2 and listener.stats.redeclared == 2
-        deadline = time.monotonic() + 5.0
-        k = 2
-        while time.monotonic() < deadline:  # the new subscriber's declaration reaches the router: event-driven
-            bus.put(bus.keys.mission_state, _state(k))
-            with cond:
-                if cond.wait_for(lambda k=k: k in got, timeout=0.2):
-                    break
-            k += 1
-        assert k in got, "nothing came after the redeclaration"
+        put_until_one_comes(1 + max(got))
         bus.put(bus.keys.mission_state, _state(1000))
         with cond:
             assert cond.wait_for(lambda: 1000 in got, timeout=5.0)
