@@ -16,5 +16,12 @@ setup(
             extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra",
                                 "-Wno-unused-parameter"],
         ),
+        # the same: the numpy code of the coverage grid, the mine map and the agent's swept record (shared/_cells.c)
+        Extension(
+            "shared._cells",
+            sources=["shared/_cells.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra",
+                                "-Wno-unused-parameter"],
+        ),
     ]
 )

@@ -18,6 +18,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from shared import _cells
+
 
 def mark_segments(
     grid: np.ndarray,
@@ -29,12 +31,37 @@ def mark_segments(
 ) -> int:
     """Set True in `grid` every cell whose centre is within radius_m of one of the segments.
 
-    segments: (N, 4) array of (x0, y0, x1, y1), metres. Long segments are cut in pieces no longer than the
-    footprint radius, so every piece fits one fixed stencil and the whole batch is one vectorised pass.
-    With `counts` (uint16, the grid's shape), each cell that comes under the footprint along a segment (within
-    radius_m of it, not of its start; none for a segment of no length) gets one more pass.
-    Returns the number of cells newly set.
+    segments: (N, 4) array of (x0, y0, x1, y1), metres. With `counts` (uint16, the grid's shape), each cell that
+    comes under the footprint along a segment (within radius_m of it, not of its start; none for a segment of
+    no length) gets one more pass. Returns the number of cells newly set.
+
+    Compiled (shared/_cells.c: the operations of `mark_segments_numpy` below, the same cells and counts) for a
+    C-contiguous bool grid and uint16 counts; a coordinator marks each pose's segment as it comes, and the
+    numpy code's forty-odd array operations cost 0.2-0.5 ms a pose (most of its CPU in a lockstep mission).
     """
+    seg = np.ascontiguousarray(segments, dtype=float).reshape(-1, 4)
+    if seg.size == 0:
+        return 0
+    if (grid.dtype == np.bool_ and grid.ndim == 2 and grid.flags.c_contiguous and grid.flags.writeable
+            and (counts is None or (counts.dtype == np.uint16 and counts.shape == grid.shape
+                                    and counts.flags.c_contiguous and counts.flags.writeable))):
+        return _cells.mark_segments(grid, counts, float(origin[0]), float(origin[1]), float(cell_m), seg,
+                                    float(radius_m))
+    return mark_segments_numpy(grid, origin, cell_m, seg, radius_m, counts)
+
+
+def mark_segments_numpy(
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    cell_m: float,
+    segments: np.ndarray,
+    radius_m: float,
+    counts: np.ndarray | None = None,
+) -> int:
+    """`mark_segments` in numpy: long segments are cut in pieces no longer than the footprint radius, so every
+    piece fits one fixed stencil and the whole batch is one vectorised pass (in chunks: with more than ~1,600
+    pieces in one call, a segment whose pieces fall in two chunks may count a cell twice; the compiled code
+    counts it once)."""
     seg = np.asarray(segments, dtype=float).reshape(-1, 4)
     if seg.size == 0:
         return 0

@@ -35,6 +35,7 @@ import msgpack
 import numpy as np
 from scipy import ndimage
 
+from shared import _cells
 from shared.geometry import Circle
 from shared.kinematics import RobotProfile
 from shared.messages import MineRecord, ObstacleRecord
@@ -204,6 +205,11 @@ class MineMap:
         i0, i1, j0, j1 = box
         r = self.detector.radius_m
         r2 = r * r + 1e-12
+        if self.logodds.flags.c_contiguous and self.logodds.flags.writeable:
+            # compiled (shared/_cells.c: these operations, the same bits): one a pose, a coordinator's most
+            # frequent call after the coverage's
+            return _cells.miss_pass(self.logodds, self.yc, self.xc, i0, i1, j0, j1, float(x0), float(y0), float(x),
+                                    float(y), r2, float(self._miss_pass))
         dy, dx = self.yc[i0:i1] - y, self.xc[j0:j1] - x
         dy0, dx0 = self.yc[i0:i1] - y0, self.xc[j0:j1] - x0
         new = ((dy * dy)[:, None] + (dx * dx)[None, :] <= r2) & ((dy0 * dy0)[:, None] + (dx0 * dx0)[None, :] > r2)

@@ -27,6 +27,7 @@ from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner, smooth_path
 from services.robot_agent.planning._core import segments_free
 from services.robot_agent.sonar import RangeGrid
+from shared import _cells
 from shared.geometry import Circle
 from shared.grid import OccupancyGrid
 from shared.kinematics import RobotProfile, limit_wheels, pose_velocity, uw_from_wheels, wrap_angle
@@ -274,11 +275,8 @@ class AgentCore:
         # travelled then); a cell counts as swept while its credit covers the drift allowance now, that is while
         # the footprint's margin there exceeds the odometry's error relative to when it was swept (`swept`)
         self.swept_credit = np.full(self.grid.occupied.shape, -np.inf)
-        # offsets (x, y) of the cell centres round a footprint's cell, for `_mark_swept`
+        # how many cells round a footprint's cell `_mark_swept` looks at
         self._stencil_k = int(math.ceil(profile.detector_radius_m / self.grid.cell_m)) + 1
-        span = np.arange(-self._stencil_k, self._stencil_k + 1) * self.grid.cell_m
-        self._stencil = (np.broadcast_to(span[None, :], (len(span), len(span))),
-                         np.broadcast_to(span[:, None], (len(span), len(span))))
         self.others_moved: dict[str, float] = {}  # when each other robot last moved (its stamp)
         self.others_v: dict[str, tuple[float, float]] = {}  # each other robot's velocity, from its last two poses
         # robots silent for silent_robot_s (agent dead, link cut): planned round where they stop, since a stopped
@@ -2006,14 +2004,12 @@ class AgentCore:
         ra, rb = max(r0 - k, 0), min(r0 + k + 1, g.rows)
         ca, cb = max(c0 - k, 0), min(c0 + k + 1, g.cols)
         if ra < rb and ca < cb:
-            # the stencil's cell centres about (r0, c0), cut to the grid (every tick: a few small numpy operations)
-            ox, oy = self._stencil[0][ra - r0 + k : rb - r0 + k, ca - c0 + k : cb - c0 + k], \
-                self._stencil[1][ra - r0 + k : rb - r0 + k, ca - c0 + k : cb - c0 + k]
-            dx = ox + (g.origin_m[0] + (c0 + 0.5) * g.cell_m - hx)
-            dy = oy + (g.origin_m[1] + (r0 + 0.5) * g.cell_m - hy)
-            depth = r_m - np.sqrt(dx * dx + dy * dy)
-            sub = self.swept_credit[ra:rb, ca:cb]
-            np.maximum(sub, np.where(depth >= 0.0, depth + self._drift_allowance(), -np.inf), out=sub)
+            # the stencil's cell centres about (r0, c0), cut to the grid: every tick, compiled (shared/_cells.c,
+            # the operations of the numpy code, tests/unit/test_cells.py)
+            bx = g.origin_m[0] + (c0 + 0.5) * g.cell_m - hx
+            by = g.origin_m[1] + (r0 + 0.5) * g.cell_m - hy
+            _cells.credit_disc(self.swept_credit, ra, rb, ca, cb, r0, c0, g.cell_m, bx, by, r_m,
+                               self._drift_allowance())
         if p.swing_rad <= 0.0:
             return
         self.ground.mark(hx, hy, p.detector_radius_m)
