@@ -74,6 +74,7 @@ class RobotState:
     outbox: int = 0  # detections in its outbox not yet acknowledged, by its last status
     heard_since: float | None = None  # wall time of the first pose heard while its token is gone
     heard_wall: float | None = None  # wall time of its last pose (when the service gives one)
+    active_task: str | None = None  # the task whose "active" state is in the store (written once, not per status)
 
 
 @dataclass
@@ -299,7 +300,7 @@ class Mission:
         self.alloc.take(rs.robot, pid)
         self.store.set_package(pid, "assigned", rs.robot)
         self.store.set_task_state(task.task_id, "sent", self.stamp_s)
-        rs.task, rs.acked, rs.last_sent_s = task, False, -1e9
+        rs.task, rs.acked, rs.last_sent_s, rs.active_task = task, False, -1e9, None
         self.package_of_task[task.task_id] = pid
         self._event("task_assigned", f"robot {rs.robot} back: goes on with task {task.task_id} (package {pid})",
                     rs.robot)
@@ -353,8 +354,9 @@ class Mission:
             if task.kind != "home":
                 rs.parked = False
             self._give_work(rs)
-        elif st.task_state == "active":
+        elif st.task_state == "active" and rs.active_task != rs.task.task_id:
             self.store.set_task_state(rs.task.task_id, "active", st.stamp_s)
+            rs.active_task = rs.task.task_id
 
     def on_pose(self, pose: Pose, wall_s: float | None = None) -> None:
         self.on_poses([pose], wall_s)
