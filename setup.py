@@ -23,5 +23,11 @@ setup(
             extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra",
                                 "-Wno-unused-parameter"],
         ),
+        Extension(
+            "services.robot_agent.control._track",
+            sources=["services/robot_agent/control/_track.c"],
+            extra_compile_args=["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra",
+                                "-Wno-unused-parameter"],
+        ),
     ]
 )

@@ -162,11 +162,7 @@ class TickResult:
 
 def _locate_many(tr: PathTrack, stations: np.ndarray) -> np.ndarray:
     """PathTrack.locate for many stations at once: (n, 2) points (stations clamped to the path)."""
-    x, y, _i = tr.locate_many(stations)
-    out = np.empty((len(x), 2))
-    out[:, 0] = x
-    out[:, 1] = y
-    return out
+    return tr.points_at(stations)
 
 
 def _prune_ends(path: np.ndarray, near_m: float) -> np.ndarray:
@@ -1198,17 +1194,7 @@ class AgentCore:
     def _centres(self, tr: PathTrack, stations: np.ndarray) -> np.ndarray:
         """Where the body centre will be when h is at these stations: one detector offset behind, along the
         path (the grid is the centre's free space; h itself may go nearer the border than the body)."""
-        a = self.profile.detector_offset_m
-        x, y, i = tr.locate_many(stations)
-        out = np.empty((len(x), 2))
-        if len(tr.points) == 1:  # no direction: cos 0 = 1, sin 0 = 0
-            out[:, 0] = x - a
-            out[:, 1] = y
-            return out
-        cos_b, sin_b = tr.segments[6:]
-        out[:, 0] = x - a * cos_b[i]
-        out[:, 1] = y - a * sin_b[i]
-        return out
+        return tr.points_at(stations, self.profile.detector_offset_m)
 
     def _blocked_ahead(self, leg: Leg, horizon_m: float = 0.4) -> bool:
         if leg.track is None or leg.track.length_m < 1e-6:

@@ -134,3 +134,25 @@ def test_locate_many_is_locate_at_every_station():
     one = PathTrack.from_points([[0.3, 0.4]])
     x, y, i = one.locate_many(np.array([-1.0, 0.0, 2.0]))
     assert list(x) == [0.3] * 3 and list(y) == [0.4] * 3 and list(i) == [0] * 3
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_points_at_is_locate_many_to_the_bit(seed):
+    """PathTrack.points_at (compiled, _track.c): locate_many's points, and one offset behind them along the
+    segment's direction (the agent's body centres), the same bits; stations beyond both ends, on the points,
+    not a number; paths of two points, of many, of one."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 40))
+    track = PathTrack.from_points(np.cumsum(rng.normal(0.0, 0.1, (n, 2)), axis=0))
+    stations = np.concatenate([rng.uniform(-0.5, track.length_m + 0.5, 300), track.station_m,
+                               [0.0, track.length_m, np.nan, -np.inf, np.inf]])
+    x, y, i = track.locate_many(stations)
+    got = track.points_at(stations)
+    assert np.array_equal(got[:, 0], x, equal_nan=True) and np.array_equal(got[:, 1], y, equal_nan=True)
+    a = float(rng.uniform(0.0, 0.1))
+    cos_b, sin_b = track.segments[6:]
+    behind = track.points_at(stations, a)
+    assert np.array_equal(behind[:, 0], x - a * cos_b[i], equal_nan=True)
+    assert np.array_equal(behind[:, 1], y - a * sin_b[i], equal_nan=True)
+    one = PathTrack.from_points([[0.3, 0.4]])
+    assert one.points_at(np.array([-1.0, 2.0]), 0.07).tolist() == [[0.3 - 0.07, 0.4]] * 2

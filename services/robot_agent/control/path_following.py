@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from services.robot_agent.control import _track
 from shared.kinematics import RobotProfile, jacobian_inv_apply, limit_wheels, point_h
 
 
@@ -65,6 +66,25 @@ class PathTrack:
         np.maximum(i, 0, out=i)
         t = (s - self.station_m[i]) / seg[i]
         return x0[i] + t * dx[i], y0[i] + t * dy[i], i
+
+    @cached_property
+    def _kernel(self) -> tuple[np.ndarray, ...]:
+        """`station_m` and `segments` (but beta) as the compiled `locate` reads them (C-contiguous float64)."""
+        x0, y0, dx, dy, seg, _b, c, s = self.segments
+        return (np.ascontiguousarray(self.station_m, dtype=float), x0, y0, dx, dy, np.ascontiguousarray(seg), c, s)
+
+    def points_at(self, stations: np.ndarray, behind_m: float = 0.0) -> np.ndarray:
+        """`locate_many`'s points as an (n, 2) array; with `behind_m`, the points that far behind them along
+        the path (a body centre one detector offset behind h). Compiled (_track.c: the numpy code's operations,
+        the same bits; several calls a tick on 10-40 stations, where numpy's per-call overhead was the cost)."""
+        s = np.ascontiguousarray(stations, dtype=float).reshape(-1)
+        out = np.empty((len(s), 2))
+        if len(self.points) == 1:  # no direction: cos 0 = 1, sin 0 = 0
+            out[:, 0] = self.points[0, 0] - behind_m
+            out[:, 1] = self.points[0, 1]
+            return out
+        _track.locate(*self._kernel, s, float(behind_m), out, None)
+        return out
 
     def locate(self, s_m: float) -> tuple[float, float, float, int]:
         """(x, y, beta, segment index) of the point at arc length s_m (clamped to the path)."""
