@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import gc
+
+# A service's start-up makes some 50,000 objects that live as long as its process (numpy, scipy, zenoh, its own
+# modules), and the cyclic collector went over them again and again while they were being made: 0.25 of the
+# 1.6 s of CPU an agent took to start. It is off until a command has imported what it needs (`_started`).
+gc.disable()
+
 import json
 import logging
 import os
@@ -35,7 +42,11 @@ def _zopts(connect, listen, mode, zenoh_config, cfg, fleet) -> ZenohOptions:
     )
 
 
-def _logging(quiet: bool = False) -> None:
+def _started(quiet: bool = False) -> None:
+    """A command has imported what it needs: logging set up, and the collector on again, with what start-up
+    made frozen out of its way (gc.freeze: never collected, never traversed)."""
+    gc.freeze()
+    gc.enable()
     level = os.environ.get("SWARM_LOG", "WARNING" if quiet else "INFO").upper()
     logging.basicConfig(level=level, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
@@ -61,7 +72,7 @@ def router(connect: Connect = None, listen: Listen = None, mode: Mode = None, ze
     """The embedded Zenoh router (router mode, multicast scouting off, tcp/127.0.0.1:7447 by default)."""
     from services.router.service import run
 
-    _logging()
+    _started()
     raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet)))
 
 
@@ -78,7 +89,7 @@ def sim(scenario: ScenarioOpt = None, realtime: Annotated[bool, typer.Option(hel
     from services.sim.hil_bridge import HilError, parse_hil_option
     from services.sim.service import SimOptions, run
 
-    _logging()
+    _started()
     scn = _scenario(scenario, robots)
     try:
         hil_robots = dict(parse_hil_option(h) for h in hil or ())
@@ -105,7 +116,7 @@ def agent(robot: Annotated[str, typer.Option("--robot", "-r", help="Robot id in 
 
     from services.robot_agent.service import run
 
-    _logging()
+    _started()
     scn = _scenario(scenario, robots)
     try:
         scn.robot(robot)
@@ -126,7 +137,7 @@ def coordinator(scenario: ScenarioOpt = None,
     """The coordinator: splits the work, fuses the map, tracks coverage and robots."""
     from services.coordinator.service import run
 
-    _logging()
+    _started()
     scn = _scenario(scenario, robots)
     raise typer.Exit(run(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), scn,
                          **({"db": db} if db else {})))
@@ -143,7 +154,7 @@ def viewer(scenario: ScenarioOpt = None,
     """The viewer: the sweep live in Rerun (it only listens)."""
     from services.viewer.service import run
 
-    _logging()
+    _started()
     chosen = [m for m, on in (("spawn", spawn), ("web", web), (f"save:{save}", save is not None)) if on]
     if len(chosen) > 1:
         _fail("choose one of --spawn, --web, --save")
@@ -165,7 +176,7 @@ def up(scenario: ScenarioOpt = None,
     """A whole simulated mission: router, simulator, coordinator, agents and viewer; prints the summary."""
     from services.up import UpOptions, run
 
-    _logging(quiet=json_out)
+    _started(quiet=json_out)
     if not (viewer in ("spawn", "web", "none") or viewer.startswith("save:")):
         _fail(f"--viewer: expected spawn, web, save:FILE or none, got {viewer!r}")
     scn = _scenario(scenario, robots)
@@ -193,7 +204,7 @@ def plan(ctx: typer.Context, scenario: ScenarioOpt = None,
         return
     from services.robot_agent.planning.plan_cmd import run_plan
 
-    _logging(quiet=True)
+    _started(quiet=True)
     try:
         s = _xy(start, "--start")
         g = _xy(goal, "--goal")
@@ -209,7 +220,7 @@ def plan_compare(scenario: ScenarioOpt = None, json_out: JsonOpt = False,
     """Every planner on every robot of the scenario, side by side (the thesis's comparison)."""
     from services.robot_agent.planning.plan_cmd import run_compare
 
-    _logging(quiet=True)
+    _started(quiet=True)
     try:
         result = run_compare(str(scenario) if scenario else None, str(png) if png else None)
     except (ScenarioError, KeyError, ValueError) as e:
@@ -244,7 +255,7 @@ def status(json_out: JsonOpt = False, timeout: Annotated[float, typer.Option(hel
     """The mission's state from the coordinator: robots, tasks, coverage, candidate mines."""
     from services.coordinator.query import run_status
 
-    _logging(quiet=True)
+    _started(quiet=True)
     try:
         doc = run_status(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), timeout_s=timeout)
     except (TimeoutError, RuntimeError) as e:
@@ -266,7 +277,7 @@ def export(geojson: Annotated[Path, typer.Option("--geojson", help="Write the ma
     """Export the fused map (mines, obstacles, swept area) as GeoJSON."""
     from services.coordinator.query import run_export
 
-    _logging(quiet=True)
+    _started(quiet=True)
     try:
         geo = _scenario(scenario).field.geo_origin if scenario else None
         run_export(_zopts(connect, listen, mode, zenoh_config, cfg, fleet), geojson, timeout_s=timeout,
@@ -282,7 +293,7 @@ def bench(name: Annotated[str | None, typer.Argument(help="bus | planners | sim 
     """Benchmarks that print ratios against baselines measured in the same run."""
     from bench import BENCHES, run_bench
 
-    _logging(quiet=True)
+    _started(quiet=True)
     names = [name] if name else list(BENCHES)
     for n in names:
         if n not in BENCHES:
@@ -309,7 +320,7 @@ def certs(out: Annotated[Path, typer.Option("--out", help="Directory for the CA,
     """A development CA, per-role certificates and passwords, and the field router and client configs."""
     from services.certs import run as certs_run
 
-    _logging(quiet=True)
+    _started(quiet=True)
     ids = [r.strip() for r in robots.split(",") if r.strip()]
     summary = certs_run(out, robots=ids, hosts=tuple(host or ()), valid_days=days, overwrite=overwrite)
     sys.stdout.write(json.dumps(summary, default=str) + "\n")
