@@ -20,6 +20,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 /* A writable (or read-only) C-contiguous buffer of `count` items of the given kind:
  * 'd' float64, '?' bool/uint8, 'H' uint16. */
@@ -102,17 +103,9 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
         double len = hypot(q[2] - q[0], q[3] - q[1]);
         if (isfinite(len) && ceil(len / piece) > 1.0) cut = 1;
     }
-    /* a cell counted once per segment: the segment (plus one) that last counted it */
-    int32_t *stamp = NULL;
-    if (have_c && n > 0) {
-        stamp = (int32_t *)calloc((size_t)(rows * cols), sizeof(int32_t));
-        if (stamp == NULL) {
-            PyBuffer_Release(&sv);
-            PyBuffer_Release(&cv);
-            PyBuffer_Release(&gv);
-            return PyErr_NoMemory();
-        }
-    }
+    /* a cell counted once per segment: `seen` over the box of the segment's stencils (one buffer, grown) */
+    uint8_t *seen = NULL;
+    size_t seen_cap = 0;
     long long total_new = 0;
     for (Py_ssize_t s = 0; s < n; s++) {
         const double *q = seg + 4 * s;
@@ -122,6 +115,32 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
         int moved = len > 1e-9;
         double sx = q[0], sy = q[1];
         double dx = q[2] - q[0], dy = q[3] - q[1];
+        /* the box: every piece's midpoint cell lies within the ends' cells (one more for rounding), its
+         * stencil `half` beyond */
+        long long bj0 = 0, bi0 = 0, bw = 0, bh = 0;
+        if (have_c && moved) {
+            double fx0 = floor((fmin(q[0], q[2]) - ox) / cell), fx1 = floor((fmax(q[0], q[2]) - ox) / cell);
+            double fy0 = floor((fmin(q[1], q[3]) - oy) / cell), fy1 = floor((fmax(q[1], q[3]) - oy) / cell);
+            if (!(isfinite(fx0) && isfinite(fx1) && isfinite(fy0) && isfinite(fy1))) continue;
+            bj0 = (long long)fx0 - half - 1;
+            bi0 = (long long)fy0 - half - 1;
+            bw = (long long)fx1 + half + 2 - bj0;
+            bh = (long long)fy1 + half + 2 - bi0;
+            size_t need = (size_t)(bw * bh);
+            if (need > seen_cap) {
+                uint8_t *grown = (uint8_t *)realloc(seen, need);
+                if (grown == NULL) {
+                    free(seen);
+                    PyBuffer_Release(&sv);
+                    PyBuffer_Release(&cv);
+                    PyBuffer_Release(&gv);
+                    return PyErr_NoMemory();
+                }
+                seen = grown;
+                seen_cap = need;
+            }
+            memset(seen, 0, need);
+        }
         for (long long k = 0; k < n_pieces; k++) {
             double ax, ay, bx, by;
             if (cut) {
@@ -152,10 +171,20 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
                         g[idx] = 1;
                         total_new++;
                     }
-                    if (have_c && moved && stamp[idx] != (int32_t)(s + 1)) {
+                    if (have_c && moved) {
+                        long long bi = ii - bi0, bj = jj - bj0;
+                        if (bi < 0 || bj < 0 || bi >= bh || bj >= bw) {
+                            PyErr_SetString(PyExc_RuntimeError, "_cells.mark_segments: a cell outside its box");
+                            free(seen);
+                            PyBuffer_Release(&sv);
+                            PyBuffer_Release(&cv);
+                            PyBuffer_Release(&gv);
+                            return NULL;
+                        }
+                        uint8_t *mark = seen + bi * bw + bj;
                         double ex = px - sx, ey = py - sy;
-                        if (ex * ex + ey * ey > r2) {
-                            stamp[idx] = (int32_t)(s + 1);
+                        if (!*mark && ex * ex + ey * ey > r2) {
+                            *mark = 1;
                             cnt[idx] = (uint16_t)(cnt[idx] + 1);
                         }
                     }
@@ -163,7 +192,7 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
             }
         }
     }
-    free(stamp);
+    free(seen);
     PyBuffer_Release(&sv);
     if (have_c) PyBuffer_Release(&cv);
     PyBuffer_Release(&gv);
