@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 .PHONY: run test test-faults test-trials venv apt firmware lint bench clean
 
 $(STAMP): pyproject.toml setup.py services/robot_agent/planning/_astar.c services/sim/_drive.c shared/_cells.c \
-		services/robot_agent/control/_track.c
+		services/robot_agent/control/_track.c shared/cbuf.h
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'

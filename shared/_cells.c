@@ -22,26 +22,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* A writable (or read-only) C-contiguous buffer of `count` items of the given kind:
- * 'd' float64, '?' bool/uint8, 'H' uint16. */
-static int get_buf(PyObject *obj, Py_buffer *view, Py_ssize_t count, char kind, int writable, const char *fn,
-                   const char *name) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') f++;
-    int ok;
-    if (kind == 'd') ok = f[0] == 'd' && view->itemsize == 8;
-    else if (kind == 'H') ok = f[0] == 'H' && view->itemsize == 2;
-    else ok = (f[0] == '?' || f[0] == 'B') && view->itemsize == 1;
-    if (!ok || (count >= 0 && view->len != count * view->itemsize)) {
-        PyErr_Format(PyExc_ValueError, "_cells.%s: %s: expected %zd items of kind %c, got format %s, %zd bytes", fn,
-                     name, count, kind, view->format ? view->format : "?", view->len);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
+#include "cbuf.h"
 
 /* the numpy code's _seg_dist2 for one point and one segment */
 static double seg_dist2(double px, double py, double ax, double ay, double bx, double by) {
@@ -71,14 +52,14 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
     uint16_t *cnt = NULL;
     int have_c = 0;
     if (counts_obj != Py_None) {
-        if (get_buf(counts_obj, &cv, rows * cols, 'H', 1, "mark_segments", "counts") < 0) {
+        if (get_buf(counts_obj, &cv, rows * cols, 'H', 1, "_cells.mark_segments", "counts") < 0) {
             PyBuffer_Release(&gv);
             return NULL;
         }
         have_c = 1;
         cnt = (uint16_t *)cv.buf;
     }
-    if (get_buf(seg_obj, &sv, -1, 'd', 0, "mark_segments", "segments") < 0) {
+    if (get_buf(seg_obj, &sv, -1, 'd', 0, "_cells.mark_segments", "segments") < 0) {
         if (have_c) PyBuffer_Release(&cv);
         PyBuffer_Release(&gv);
         return NULL;
@@ -215,11 +196,11 @@ static PyObject *miss_pass(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_ssize_t rows = lv.shape[0], cols = lv.shape[1];
-    if (get_buf(yc_obj, &yv, rows, 'd', 0, "miss_pass", "yc") < 0) {
+    if (get_buf(yc_obj, &yv, rows, 'd', 0, "_cells.miss_pass", "yc") < 0) {
         PyBuffer_Release(&lv);
         return NULL;
     }
-    if (get_buf(xc_obj, &xv, cols, 'd', 0, "miss_pass", "xc") < 0) {
+    if (get_buf(xc_obj, &xv, cols, 'd', 0, "_cells.miss_pass", "xc") < 0) {
         PyBuffer_Release(&yv);
         PyBuffer_Release(&lv);
         return NULL;

@@ -18,6 +18,8 @@
 #include <math.h>
 #include <stdint.h>
 
+#include "../../shared/cbuf.h"
+
 #define N_STATE 12
 #define N_PARAMS 17
 #define PERCENT 100.0
@@ -27,25 +29,6 @@ static const char *state_names[N_STATE] = {"setpoint", "integral", "error_prev",
 static const char *param_names[N_PARAMS] = {"counts_per_rad", "meas_scale", "kc", "ti", "td", "period",
                                             "pwm_max", "dead_zone", "pwm_to_pct", "cy0", "cu_old", "cu_new",
                                             "ay0", "au_old", "au_new", "idle_current", "motor_current"};
-
-/* A C-contiguous buffer of `count` items of 8 bytes, float64 ('d') or int64 ('l'/'q'), or of 1 byte ('B'/'?'). */
-static int get_buf(PyObject *obj, Py_buffer *view, Py_ssize_t count, char kind, int writable, const char *name) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') f++;
-    int ok;
-    if (kind == 'd') ok = f[0] == 'd' && view->itemsize == 8;
-    else if (kind == 'q') ok = (f[0] == 'l' || f[0] == 'q') && view->itemsize == 8;
-    else ok = (f[0] == 'B' || f[0] == '?') && view->itemsize == 1;
-    if (!ok || view->len != count * view->itemsize) {
-        PyErr_Format(PyExc_ValueError, "_drive.run: %s: expected %zd items of kind %c, got format %s, %zd bytes",
-                     name, count, kind, view->format ? view->format : "?", view->len);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
 
 static double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : v); }
 
@@ -77,19 +60,20 @@ static PyObject *run(PyObject *self, PyObject *args) {
     }
     for (; n_s < N_STATE; n_s++) {
         Py_ssize_t count = n_s == 9 ? 2 * n * depth : (n_s >= 10 ? n : 2 * n);
-        if (get_buf(PyTuple_GET_ITEM(state_obj, n_s), &sv[n_s], count, n_s == 8 ? 'q' : 'd', 1,
+        if (get_buf(PyTuple_GET_ITEM(state_obj, n_s), &sv[n_s], count, n_s == 8 ? 'q' : 'd', 1, "_drive.run",
                     state_names[n_s]) < 0)
             goto done;
     }
     for (; n_p < N_PARAMS; n_p++)
-        if (get_buf(PyTuple_GET_ITEM(params_obj, n_p), &pv[n_p], n, 'd', 0, param_names[n_p]) < 0) goto done;
+        if (get_buf(PyTuple_GET_ITEM(params_obj, n_p), &pv[n_p], n, 'd', 0, "_drive.run", param_names[n_p]) < 0)
+            goto done;
     if (PyObject_GetBuffer(due_obj, &dv, PyBUF_C_CONTIGUOUS) < 0) goto done;
     have_d = 1;
     if (dv.len < j1) {
         PyErr_SetString(PyExc_ValueError, "_drive.run: pid_due is shorter than the sub-steps asked");
         goto done;
     }
-    if (get_buf(turns_obj, &tv, (j1 - j0) * 2 * n, 'd', 1, "turns") < 0) goto done;
+    if (get_buf(turns_obj, &tv, (j1 - j0) * 2 * n, 'd', 1, "_drive.run", "turns") < 0) goto done;
     have_t = 1;
 
     double *setpoint = sv[0].buf, *integral = sv[1].buf, *error_prev = sv[2].buf, *output = sv[3].buf;

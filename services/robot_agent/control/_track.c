@@ -13,20 +13,7 @@
 #include <Python.h>
 #include <stdint.h>
 
-static int get_buf(PyObject *obj, Py_buffer *view, Py_ssize_t count, char kind, int writable, const char *name) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') f++;
-    int ok = kind == 'd' ? (f[0] == 'd' && view->itemsize == 8) : ((f[0] == 'l' || f[0] == 'q') && view->itemsize == 8);
-    if (!ok || (count >= 0 && view->len != count * view->itemsize)) {
-        PyErr_Format(PyExc_ValueError, "_track.locate: %s: expected %zd items of kind %c, got format %s, %zd bytes",
-                     name, count, kind, view->format ? view->format : "?", view->len);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
+#include "../../../shared/cbuf.h"
 
 #define N_IN 9
 
@@ -40,7 +27,7 @@ static PyObject *locate(PyObject *self, PyObject *args) {
     Py_buffer v[N_IN], ov, iv;
     int got = 0, have_o = 0, have_i = 0;
     PyObject *result = NULL;
-    if (get_buf(obj[0], &v[0], -1, 'd', 0, names[0]) < 0) return NULL;
+    if (get_buf(obj[0], &v[0], -1, 'd', 0, "_track.locate", names[0]) < 0) return NULL;
     got = 1;
     Py_ssize_t n = v[0].len / 8;
     if (n < 2) {
@@ -48,12 +35,12 @@ static PyObject *locate(PyObject *self, PyObject *args) {
         goto done;
     }
     for (; got < N_IN; got++)
-        if (get_buf(obj[got], &v[got], got == 8 ? -1 : n - 1, 'd', 0, names[got]) < 0) goto done;
+        if (get_buf(obj[got], &v[got], got == 8 ? -1 : n - 1, 'd', 0, "_track.locate", names[got]) < 0) goto done;
     Py_ssize_t m = v[8].len / 8;
-    if (get_buf(out_obj, &ov, 2 * m, 'd', 1, "out") < 0) goto done;
+    if (get_buf(out_obj, &ov, 2 * m, 'd', 1, "_track.locate", "out") < 0) goto done;
     have_o = 1;
     if (idx_obj != Py_None) {
-        if (get_buf(idx_obj, &iv, m, 'q', 1, "index") < 0) goto done;
+        if (get_buf(idx_obj, &iv, m, 'q', 1, "_track.locate", "index") < 0) goto done;
         have_i = 1;
     }
     {
