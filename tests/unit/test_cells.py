@@ -67,31 +67,23 @@ def test_the_compiled_segments_are_used_and_refuse_what_they_cannot_read():
     assert np.array_equal(view, ref)
 
 
-def _miss_pass_numpy(m: MineMap, x0: float, y0: float, x: float, y: float) -> int:
-    box = m._disc_box(x, y)
-    if box is None:
-        return 0
-    i0, i1, j0, j1 = box
-    r2 = m.detector.radius_m ** 2 + 1e-12
-    dy, dx = m.yc[i0:i1] - y, m.xc[j0:j1] - x
-    dy0, dx0 = m.yc[i0:i1] - y0, m.xc[j0:j1] - x0
-    new = ((dy * dy)[:, None] + (dx * dx)[None, :] <= r2) & ((dy0 * dy0)[:, None] + (dx0 * dx0)[None, :] > r2)
-    m.logodds[i0:i1, j0:j1][new] += m._miss_pass
-    return int(new.sum())
-
-
 def test_miss_passes_are_the_numpy_code_s():
+    """The map's miss passes, compiled, and its numpy code (which a grid the kernel cannot take gets: one not
+    C-contiguous here), on a random walk whose every other step lands on the half-cell lattice (centres
+    exactly at the radius)."""
     rng = np.random.default_rng(7)
     det = DetectorModel.from_profile(RobotProfile())
     bounds = (0.0, 0.0, 1.2, 0.9)
     a, b = MineMap(bounds, 0.01, det), MineMap(bounds, 0.01, det)
+    b.logodds = np.asfortranarray(b.logodds)
     x, y = 0.6, 0.45
     for i in range(6000):
         x0, y0 = x, y
         x, y = (float(v) for v in np.clip(np.array([x, y]) + rng.normal(0.0, 0.01, 2), -0.05, 1.25))
-        if i % 2:  # on the half-cell lattice: centres exactly at the radius
+        if i % 2:
             x, y = round(x / 0.005) * 0.005, round(y / 0.005) * 0.005
-        assert a.add_miss_pass(x0, y0, x, y) == _miss_pass_numpy(b, x0, y0, x, y)
+        assert a.add_miss_pass(x0, y0, x, y) == b.add_miss_pass(x0, y0, x, y)
+    assert a.logodds.flags.c_contiguous and not b.logodds.flags.c_contiguous
     assert np.array_equal(a.logodds, b.logodds)  # the same bits
 
 

@@ -3,11 +3,10 @@
  * with -ffp-contract=off): the same bits (tests/unit/test_control.py compares the two). The agent calls it
  * several times a tick on arrays of 10-40 stations, where numpy's per-call overhead was most of the cost.
  *
- * locate(station, x0, y0, dx, dy, seg, cos_b, sin_b, stations, offset, out, index) -> None
+ * locate(station, x0, y0, dx, dy, seg, cos_b, sin_b, stations, offset, out) -> None
  *     station (N,) the cumulative arc length of the path's N points; x0, y0, dx, dy, seg, cos_b, sin_b (N-1,)
  *     its segments (PathTrack.segments); stations (M,); out (M, 2) float64 filled with the points (offset 0)
- *     or with the points less offset times the segment's direction (the centres); index (M,) int64 filled with
- *     each station's segment, or None.
+ *     or with the points less offset times the segment's direction (the centres).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -18,14 +17,14 @@
 #define N_IN 9
 
 static PyObject *locate(PyObject *self, PyObject *args) {
-    PyObject *obj[N_IN], *out_obj, *idx_obj;
+    PyObject *obj[N_IN], *out_obj;
     double offset;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOdOO", &obj[0], &obj[1], &obj[2], &obj[3], &obj[4], &obj[5], &obj[6],
-                          &obj[7], &obj[8], &offset, &out_obj, &idx_obj))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOdO", &obj[0], &obj[1], &obj[2], &obj[3], &obj[4], &obj[5], &obj[6],
+                          &obj[7], &obj[8], &offset, &out_obj))
         return NULL;
     static const char *names[N_IN] = {"station", "x0", "y0", "dx", "dy", "seg", "cos_b", "sin_b", "stations"};
-    Py_buffer v[N_IN], ov, iv;
-    int got = 0, have_o = 0, have_i = 0;
+    Py_buffer v[N_IN], ov;
+    int got = 0, have_o = 0;
     PyObject *result = NULL;
     if (get_buf(obj[0], &v[0], -1, 'd', 0, "_track.locate", names[0]) < 0) return NULL;
     got = 1;
@@ -39,16 +38,11 @@ static PyObject *locate(PyObject *self, PyObject *args) {
     Py_ssize_t m = v[8].len / 8;
     if (get_buf(out_obj, &ov, 2 * m, 'd', 1, "_track.locate", "out") < 0) goto done;
     have_o = 1;
-    if (idx_obj != Py_None) {
-        if (get_buf(idx_obj, &iv, m, 'q', 1, "_track.locate", "index") < 0) goto done;
-        have_i = 1;
-    }
     {
         const double *st = (const double *)v[0].buf, *x0 = (const double *)v[1].buf, *y0 = (const double *)v[2].buf;
         const double *dx = (const double *)v[3].buf, *dy = (const double *)v[4].buf, *seg = (const double *)v[5].buf;
         const double *cb = (const double *)v[6].buf, *sb = (const double *)v[7].buf, *s_in = (const double *)v[8].buf;
         double *out = (double *)ov.buf;
-        int64_t *index = have_i ? (int64_t *)iv.buf : NULL;
         double last = st[n - 1];
         for (Py_ssize_t k = 0; k < m; k++) {
             double s = s_in[k];
@@ -72,7 +66,6 @@ static PyObject *locate(PyObject *self, PyObject *args) {
             }
             out[2 * k] = x;
             out[2 * k + 1] = y;
-            if (index) index[k] = (int64_t)i;
         }
     }
     Py_INCREF(Py_None);
@@ -80,13 +73,12 @@ static PyObject *locate(PyObject *self, PyObject *args) {
 done:
     for (int k = 0; k < got; k++) PyBuffer_Release(&v[k]);
     if (have_o) PyBuffer_Release(&ov);
-    if (have_i) PyBuffer_Release(&iv);
     return result;
 }
 
 static PyMethodDef methods[] = {
     {"locate", locate, METH_VARARGS,
-     "locate(station, x0, y0, dx, dy, seg, cos_b, sin_b, stations, offset, out, index) -> None"},
+     "locate(station, x0, y0, dx, dy, seg, cos_b, sin_b, stations, offset, out) -> None"},
     {NULL, NULL, 0, NULL},
 };
 

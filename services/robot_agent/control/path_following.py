@@ -83,7 +83,7 @@ class PathTrack:
             out[:, 0] = self.points[0, 0] - behind_m
             out[:, 1] = self.points[0, 1]
             return out
-        _track.locate(*self._kernel, s, float(behind_m), out, None)
+        _track.locate(*self._kernel, s, float(behind_m), out)
         return out
 
     def locate(self, s_m: float) -> tuple[float, float, float, int]:
