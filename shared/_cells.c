@@ -40,6 +40,11 @@ static PyObject *mark_segments(PyObject *self, PyObject *args) {
     PyObject *grid_obj, *counts_obj, *seg_obj;
     double ox, oy, cell, radius;
     if (!PyArg_ParseTuple(args, "OOdddOd", &grid_obj, &counts_obj, &ox, &oy, &cell, &seg_obj, &radius)) return NULL;
+    if (!(cell > 0.0 && isfinite(cell) && radius >= 0.0 && isfinite(radius) && isfinite(ox) && isfinite(oy))) {
+        PyErr_Format(PyExc_ValueError, "_cells.mark_segments: expected a cell > 0, a radius >= 0 and an origin, "
+                     "all finite; got cell %g, radius %g, origin (%g, %g)", cell, radius, ox, oy);
+        return NULL;
+    }
     Py_buffer gv, cv, sv;
     if (PyObject_GetBuffer(grid_obj, &gv, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_STRIDES) < 0) return NULL;
     if (gv.ndim != 2 || gv.itemsize != 1) {

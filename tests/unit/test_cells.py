@@ -57,6 +57,8 @@ def test_the_compiled_segments_are_used_and_refuse_what_they_cannot_read():
     assert _cells.mark_segments(grid, None, *ORIGIN, 0.01, seg, 0.025) == int(grid.sum()) > 0
     with pytest.raises(ValueError, match="segments"):
         _cells.mark_segments(grid, None, *ORIGIN, 0.01, np.zeros(3), 0.025)
+    with pytest.raises(ValueError, match="a cell > 0"):
+        _cells.mark_segments(grid, None, *ORIGIN, 0.0, seg, 0.025)
     with pytest.raises(ValueError, match="counts"):
         _cells.mark_segments(grid, np.zeros((ROWS, COLS), dtype=np.int32), *ORIGIN, 0.01, seg, 0.025)
     # a grid the kernel cannot write (a view with strides) goes to the numpy code, with the same answer
