@@ -160,11 +160,6 @@ class TickResult:
     path: np.ndarray | None = None  # a new planned path to publish
 
 
-def _locate_many(tr: PathTrack, stations: np.ndarray) -> np.ndarray:
-    """PathTrack.locate for many stations at once: (n, 2) points (stations clamped to the path)."""
-    return tr.points_at(stations)
-
-
 def _prune_ends(path: np.ndarray, near_m: float) -> np.ndarray:
     """Drop the cell centres next to the exact start and goal that a grid planner puts in: they make a
     zig-zag of a few millimetres whose direction is meaningless, and the start's direction matters here."""
@@ -1228,7 +1223,7 @@ class AgentCore:
             return False
         tr = leg.track
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = _locate_many(tr, s)
+        pts = tr.points_at(s)
         centres = self._centres(tr, s)
         free = np.asarray(self.grid.is_free(centres[:, 0], centres[:, 1]), dtype=bool)
         blocked_idx = np.flatnonzero(~free)
@@ -2074,7 +2069,7 @@ class AgentCore:
         if tr is None:
             return leg.progress_m
         s = np.arange(leg.progress_m, tr.length_m + 1e-9, 0.01)
-        pts = np.vstack([_locate_many(tr, s), self._centres(tr, s)])
+        pts = np.vstack([tr.points_at(s), self._centres(tr, s)])
         r, c = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
         ok = self.grid.in_bounds_cell(r, c)
         # a margin for the drift until the next look (ten ticks at the swept speed: 2.5 mm)
@@ -2101,7 +2096,7 @@ class AgentCore:
         if len(s) < 2:
             return leg.progress_m
         hx, hy = self.odom.h
-        pts = _locate_many(tr, s)
+        pts = tr.points_at(s)
         i = int(np.argmin(np.hypot(pts[:, 0] - hx, pts[:, 1] - hy)))
         return float(s[i]) if i > 0 else leg.progress_m
 

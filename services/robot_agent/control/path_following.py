@@ -45,7 +45,7 @@ class PathTrack:
     @cached_property
     def segments(self) -> tuple[np.ndarray, ...]:
         """Per segment i (points i to i+1): start x, start y, dx, dy, length in station, direction beta, and
-        cos and sin of beta; computed once, for `locate_many` every tick."""
+        cos and sin of beta; computed once, for `points_at` several times a tick."""
         p, st = self.points, self.station_m
         d = p[1:] - p[:-1]
         beta = np.arctan2(d[:, 1], d[:, 0])
@@ -54,7 +54,8 @@ class PathTrack:
 
     def locate_many(self, stations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`locate` for many stations at once (clamped to the path): x, y and the segment index as arrays
-        (beta, cos and sin of beta are `segments[5:]` at that index)."""
+        (beta, cos and sin of beta are `segments[5:]` at that index). In numpy: the reference the compiled
+        `points_at` is held to (tests/unit/test_control.py); the agent calls `points_at`."""
         s = np.asarray(stations, dtype=float).reshape(-1)
         if len(self.points) == 1:
             n = len(s)
@@ -71,7 +72,7 @@ class PathTrack:
     def _kernel(self) -> tuple[np.ndarray, ...]:
         """`station_m` and `segments` (but beta) as the compiled `locate` reads them (C-contiguous float64)."""
         x0, y0, dx, dy, seg, _b, c, s = self.segments
-        return (np.ascontiguousarray(self.station_m, dtype=float), x0, y0, dx, dy, np.ascontiguousarray(seg), c, s)
+        return (np.ascontiguousarray(self.station_m, dtype=float), x0, y0, dx, dy, seg, c, s)
 
     def points_at(self, stations: np.ndarray, behind_m: float = 0.0) -> np.ndarray:
         """`locate_many`'s points as an (n, 2) array; with `behind_m`, the points that far behind them along
