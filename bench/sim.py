@@ -212,7 +212,8 @@ class _CpuSampler:
                     if self.role.get(pid, "other") == "other":  # read again until the child has exec'd its service
                         with open(f"/proc/{pid}/cmdline") as f:
                             argv = f.read().split("\0")
-                        self.role[pid] = argv[3] if len(argv) > 3 and argv[1:3] == ["-m", "services.cli"] else "other"
+                        ours = len(argv) > 3 and argv[1] == "-m" and argv[2] in ("services.cli", "bench.lockstep_floor")
+                        self.role[pid] = argv[3] if ours else "other"
                     last[pid] = (int(fields[11]) + int(fields[12])) / self.tck
                 except (OSError, IndexError, ValueError):
                     pass
@@ -239,11 +240,16 @@ def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
     Baseline, in the same run: the same scenario in one process (services/inproc.py: the same simulator core,
     agent cores and mission, called in turn, no bus and no processes). Its real-time factor says what the
     computing costs; the ratio, what the processes and the bus add. The mission's length is not the same
-    (timing decides how the robots yield to each other), which is why the factors are per simulated second."""
+    (timing decides how the robots yield to each other), which is why the factors are per simulated second.
+
+    The other bound, also in the same run: the bus floor (bench/lockstep_floor.py), the same processes and
+    the same messages a tick with stand-in agents that compute nothing, for 600 ticks. No agent, however fast,
+    takes the mission past it on this machine."""
     import tempfile
     import tomllib
     from pathlib import Path
 
+    from bench.lockstep_floor import bus_floor
     from services.inproc import run_mission
     from services.up import UpOptions
     from services.up import run as up_run
@@ -264,6 +270,8 @@ def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
     # the mission's end (before they are stopped); the stopping takes what is left
     first_tick = t_start + float(summary["wall_time_s"]) - wall - float(summary.get("stop_wall_s") or 0.0)
     spent = cpu.window(first_tick, first_tick + wall)
+    with _CpuSampler() as floor_cpu:
+        floor = bus_floor(path, scn.resolved(), cpu=floor_cpu)
     t0 = time.perf_counter()
     inproc = run_mission(scn, seed=0)
     inproc_wall = time.perf_counter() - t0
@@ -276,7 +284,10 @@ def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
             "cpu_ms_per_tick_total": round(1000.0 * sum(spent.values()) / ticks, 2),
             "baseline_inproc_sim_time_s": round(float(inproc.truth.stamp_s), 1),
             "baseline_inproc_real_time_factor": round(inproc_rtf, 2),
-            "ratio_vs_inproc": round(rtf / inproc_rtf, 3) if inproc_rtf > 0 else None}
+            "ratio_vs_inproc": round(rtf / inproc_rtf, 3) if inproc_rtf > 0 else None,
+            "bus_floor": floor,
+            "ratio_vs_bus_floor": (round(rtf / floor["real_time_factor"], 3) if floor["real_time_factor"] > 0
+                                   else None)}
 
 
 if __name__ == "__main__":

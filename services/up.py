@@ -53,13 +53,17 @@ def free_port() -> int:
 class Child:
     """A service process with its log file."""
 
-    def __init__(self, name: str, args: list[str], log_dir: Path, *, vital: bool):
+    def __init__(self, name: str, args: list[str], log_dir: Path, *, vital: bool, module: str = "services.cli",
+                 stdout: bool = False):
+        """`python -m module *args`, its stderr (and its stdout, unless `stdout` or the router's: a pipe) in
+        log_dir/name.log."""
         self.name = name
         self.vital = vital
         self.log_path = log_dir / f"{name}.log"
         self.log_file = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
-        cmd = [sys.executable, "-m", "services.cli", *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if name == "router" else self.log_file,
+        cmd = [sys.executable, "-m", module, *args]
+        piped = stdout or name == "router"
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if piped else self.log_file,
                                      stderr=self.log_file, stdin=subprocess.DEVNULL)
         self.reported = False
 
