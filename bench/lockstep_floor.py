@@ -6,8 +6,10 @@ answers with a command, its pose and its trace (a status every simulated second)
 and sizes, through the same Bus. It turns its robot on the spot (so the bodies move and nobody touches) and
 integrates its heading from the measured wheel speeds. It plans nothing, runs no controller, keeps no outbox.
 The simulator (the product's SimService in lockstep, for a fixed number of ticks), the coordinator and the router
-are the product's own, as processes. The real-time factor so measured is the most the lockstep mission can reach
-on this machine whatever its agents' algorithms cost: what 11 processes exchanging a tick's messages cost.
+are the product's own, as processes. The real-time factor so measured is about the most the lockstep mission can
+reach on this machine whatever its agents' algorithms cost: what 11 processes exchanging a tick's messages cost
+(a real agent sends the same messages and more: paths, detections; its coordinator has less to do, its robots
+standing still once at their goals, where the stand-ins' all turn to the end).
 
 `python -m bench.lockstep_floor agent|sim ...` runs one stand-in; `bus_floor(...)` runs the whole floor.
 """
@@ -16,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -120,7 +124,7 @@ def bus_floor(scenario_path: Path, scenario: Scenario, *, ticks: int = FLOOR_TIC
         children.append(sim)
         try:
             out, _ = sim.proc.communicate(timeout=timeout_s)
-        except Exception:
+        except subprocess.TimeoutExpired:
             raise RuntimeError(f"the floor's simulator did not end within {timeout_s} s (see {run_dir})") from None
         lines = [ln for ln in out.decode(errors="replace").splitlines() if ln.startswith("{")]
         if sim.proc.returncode != 0 or not lines:
@@ -129,6 +133,7 @@ def bus_floor(scenario_path: Path, scenario: Scenario, *, ticks: int = FLOOR_TIC
     finally:
         for c in reversed(children):
             c.stop()
+    shutil.rmtree(run_dir, ignore_errors=True)  # its logs are kept only when it failed
     wall = res["end"] - res["first_tick"]
     period = scenario.profile(scenario.robots[0]).control_period_s
     out_: dict[str, Any] = {"ticks": res["ticks"], "wall_s": round(wall, 3), "late_commands": res["late_commands"],

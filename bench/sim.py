@@ -243,8 +243,8 @@ def lockstep_mission_rtf(n_agents: int = 8) -> dict[str, Any]:
     (timing decides how the robots yield to each other), which is why the factors are per simulated second.
 
     The other bound, also in the same run: the bus floor (bench/lockstep_floor.py), the same processes and
-    the same messages a tick with stand-in agents that compute nothing, for 600 ticks. No agent, however fast,
-    takes the mission past it on this machine."""
+    the same messages a tick with stand-in agents that compute nothing, for 600 ticks: about the most the
+    mission could reach on this machine with agents, however fast, that talk as these do."""
     import tempfile
     import tomllib
     from pathlib import Path
