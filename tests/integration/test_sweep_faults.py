@@ -66,6 +66,12 @@ SCENARIO_AGENT_KILL = (SCENARIO.replace("width = 0.9", "width = 1.2").replace("h
                        .replace("time_limit_s = 900.0", "time_limit_s = 1800.0"))
 
 
+# The coordinator-restart test's field: its first mine on r1's first lane, so a detection is fused early and the
+# crash comes mid-sweep (with the mine where r1's band ends, the first detection came at 0.94-0.97 coverage in 5
+# of 6 runs, and the restart had nothing left to do)
+SCENARIO_RESTART = SCENARIO.replace("x = 0.3\ny = 0.2", "x = 0.45\ny = 0.082")
+
+
 def _start(services, tmp_path: Path, *, skip: tuple[str, ...] = (), scenario: str = SCENARIO):
     scn = tmp_path / "faults.toml"
     scn.write_text(scenario)
@@ -138,7 +144,7 @@ def test_kill_9_the_coordinator_mid_sweep_and_restart_it(services, bus: Bus, tmp
     events = Recorder(bus, bus.keys.event, Event)
     wire = Recorder(bus, bus.keys.all_robots("detection"), Detection)
     acks = Recorder(bus, bus.keys.all_robots("ack"), DetectionAck)
-    coord, coord_args, sim, agents, db, state = _start(services, tmp_path)
+    coord, coord_args, sim, agents, db, state = _start(services, tmp_path, scenario=SCENARIO_RESTART)
     # mid-sweep, with detections fused: then the crash
     wire.wait(lambda d: True, DONE_WALL_S, "a first detection")
     _, before = states.wait(lambda m: m.coverage >= 0.3 and m.detections >= 1, DONE_WALL_S, "coverage 30 %")
@@ -157,7 +163,8 @@ def test_kill_9_the_coordinator_mid_sweep_and_restart_it(services, bus: Bus, tmp
     _, done = states.wait(lambda m: m.done and m.stamp_s > before.stamp_s, DONE_WALL_S, "mission done")
     # what the issue asks of this fault is the detections; the coverage is only held to what was saved. Seen and
     # left open: in 1 run of 5 the resumed mission's confirm looks confirmed none of the candidates and the
-    # mission ended at 0.90 after its gap rounds (the others reached the 0.97 target)
+    # mission ended at 0.90 after its gap rounds (the others reached the 0.97 target); on this field, the crash at
+    # 0.31, five runs ended at 0.979-0.987
     assert done.coverage >= cov_resumed - 1e-9, f"coverage fell from {cov_resumed} to {done.coverage}"
     for svc in (coord2, sim, *agents.values()):
         svc.stop()
