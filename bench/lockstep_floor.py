@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import signal
 import subprocess
@@ -62,7 +63,8 @@ def echo_agent(options: ZenohOptions, scenario: Scenario, robot: str, stop: thre
                     others[p.robot] = (p.x, p.y, p.phi, p.stamp_s)
                 r, sep = profile.wheel_radius_m, profile.wheel_separation_m
                 w_meas = r * (tel.wheel_r_radps - tel.wheel_l_radps) / sep
-                state["phi"] += w_meas * profile.control_period_s
+                # wrapped as an agent's heading is (a Pose refuses |phi| > 100: 200 s of turning)
+                state["phi"] = math.remainder(state["phi"] + w_meas * profile.control_period_s, math.tau)
                 phi_now = state["phi"]
                 status_due = tel.stamp_s - state["status_s"] >= 1.0
                 if status_due:
