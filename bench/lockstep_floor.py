@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
 import signal
 import subprocess
@@ -26,22 +25,18 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from services.sim.service import SimOptions, SimService
 from services.up import Child, _wait_router_line, free_port
 from shared.bus import Bus, ZenohOptions
+from shared.kinematics import uw_from_wheels, wrap_angle
 from shared.messages import Command, Pose, Status, Telemetry, Trace
-from shared.scenario import Scenario, parse_scenario
+from shared.scenario import Scenario, load_scenario
 
 SPIN_RADPS = 0.5  # each stand-in turns its robot on the spot at this rate
 FLOOR_TICKS = 600  # a minute of simulated time
-
-
-def _load(path: str) -> Scenario:
-    return parse_scenario(tomllib.loads(Path(path).read_text()), path).resolved()
 
 
 def echo_agent(options: ZenohOptions, scenario: Scenario, robot: str, stop: threading.Event) -> None:
@@ -52,23 +47,17 @@ def echo_agent(options: ZenohOptions, scenario: Scenario, robot: str, stop: thre
         k = bus.keys
         keys = {t: k.robot(robot, t) for t in ("cmd", "pose", "trace", "status")}
         x, y, phi = spec.start
-        state = {"phi": float(phi), "status_s": -1e9}
-        lock = threading.Lock()
+        state = {"phi": float(phi), "status_s": -1e9}  # touched by the telemetry's one callback thread only
         poses = bus.subscribe_polled(k.all_robots("pose"), Pose, remote_only=True)
-        others: dict[str, tuple[float, float, float, float]] = {}
 
         def on_telemetry(tel: Telemetry, key: str) -> None:
-            with lock:
-                for p, _k in poses.drain():
-                    others[p.robot] = (p.x, p.y, p.phi, p.stamp_s)
-                r, sep = profile.wheel_radius_m, profile.wheel_separation_m
-                w_meas = r * (tel.wheel_r_radps - tel.wheel_l_radps) / sep
-                # wrapped as an agent's heading is (a Pose refuses |phi| > 100: 200 s of turning)
-                state["phi"] = math.remainder(state["phi"] + w_meas * profile.control_period_s, math.tau)
-                phi_now = state["phi"]
-                status_due = tel.stamp_s - state["status_s"] >= 1.0
-                if status_due:
-                    state["status_s"] = tel.stamp_s
+            poses.drain()  # the others' poses, decoded as an agent's are (it plans with them; a stand-in does not)
+            _u, w_meas = uw_from_wheels(tel.wheel_r_radps, tel.wheel_l_radps, profile)
+            # wrapped as an agent's heading is (a Pose refuses |phi| > 100: 200 s of turning)
+            state["phi"] = phi_now = float(wrap_angle(state["phi"] + w_meas * profile.control_period_s))
+            status_due = tel.stamp_s - state["status_s"] >= 1.0
+            if status_due:
+                state["status_s"] = tel.stamp_s
             bus.put(keys["cmd"], Command(robot=robot, tick=tel.tick, u_mps=0.0, w_radps=SPIN_RADPS))
             bus.put(keys["pose"], Pose(robot=robot, tick=tel.tick, stamp_s=tel.stamp_s, x=x, y=y, phi=phi_now,
                                        sigma_m=0.002, metal=tel.metal, sweeping=False))
@@ -158,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fleet", required=True)
     a = ap.parse_args(argv)
     options = ZenohOptions(connect=(a.connect,), fleet=a.fleet)
-    scenario = _load(a.scenario)
+    scenario = load_scenario(a.scenario).resolved()
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -3,17 +3,15 @@ product's simulator and coordinator, stand-in agents, every one a process; each 
 
 from __future__ import annotations
 
-import tomllib
-
 from bench.lockstep_floor import bus_floor
 from bench.sim import _CpuSampler, lockstep_scenario_text
-from shared.scenario import parse_scenario
+from shared.scenario import load_scenario
 
 
 def test_bus_floor_runs_its_ticks_with_every_command_on_time(tmp_path):
     path = tmp_path / "floor.toml"
     path.write_text(lockstep_scenario_text(3))
-    scn = parse_scenario(tomllib.loads(path.read_text()), str(path)).resolved()
+    scn = load_scenario(path).resolved()
     with _CpuSampler() as cpu:
         res = bus_floor(path, scn, ticks=300, fleet="testfloor", timeout_s=120.0, cpu=cpu)
     assert res["ticks"] == 300
