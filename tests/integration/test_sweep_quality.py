@@ -5,7 +5,8 @@ the baseline. The missions run in worker processes, two at a time; the table of 
 
 What is asserted is what the product should hold: coverage >= 99 % on every field (the issue's target, held
 since the gap lanes reach beside detected mines), no run over a detected mine, no collision (since the region
-allocation and the transit caution became the defaults), few false alarms;
+allocation and the transit caution became the defaults), few false alarms after confirmation (the issue's bar;
+the candidates a mission ends with are reported as suspects and printed apart);
 the issue's targets not met yet by one pass (mines found >= 98 %, the time ratio <= 1.3) are printed beside
 them. The same fields with two detector passes over every point (`mission.passes = 2`) must map 98 %.
 """
@@ -37,12 +38,13 @@ def results() -> dict[str, list[dict]]:
 
 
 def _table(results) -> str:
-    rows = ["field                      robots  cover  base   ratio  found  FA  loc_cm  coll  over  known  done"]
+    rows = ["field                      robots  cover  base   ratio  found  FA (conf, open)  loc_cm  coll  over  known  done"]
     for s, e in zip(results["sweep"], results["explore"], strict=True):
         loc = s["localization_error_m"]
         rows.append(
             f"{s['scenario']:26s} {s['robots']:5d}  {s['coverage']:.3f}  {e['coverage']:.3f}  "
-            f"{s['time_ratio']:5.2f}  {s['mines_found']:2d}/{s['mines_true']:<2d}  {s['false_alarms']:2d}  "
+            f"{s['time_ratio']:5.2f}  {s['mines_found']:2d}/{s['mines_true']:<2d}  {s['false_alarms']:2d} "
+            f"({s['false_alarms_confirmed']:2d}, {s['candidates_open']:2d})  "
             f"{(loc or 0) * 100:6.2f}  {s['collisions']:4d}  {s['mines_run_over']:4d}  "
             f"{s['mines_run_over_known']:5d}  {s['completed']}"
         )
@@ -62,8 +64,11 @@ def test_sweep_on_ten_random_fields_against_the_thesis_baseline(results):
         assert s["coverage"] >= 0.99, f"{name}: coverage {s['coverage']}"
         loc = s["localization_error_m"]
         assert loc is not None and loc < 0.02, f"{name}: median localization error {loc}"
+        # the issue's bar is on false alarms after confirmation; the candidates left open (reported, as suspects)
+        # are printed in the table with the false alarms among them
         free = s["free_area_m2"]
-        assert s["false_alarms"] <= max(1, free / 10.0), f"{name}: {s['false_alarms']} false alarms on {free} m2"
+        assert s["false_alarms_confirmed"] <= max(1, free / 10.0), (
+            f"{name}: {s['false_alarms_confirmed']} confirmed false alarms on {free} m2")
     found = sum(s["mines_found"] for s in sweep) / sum(s["mines_true"] for s in sweep)
     assert found >= 0.85, f"mines found {found:.3f} over all fields"
     collisions = sum(s["collisions"] for s in sweep)

@@ -1217,27 +1217,35 @@ def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(pr
 def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
     """On every tick of a lane and the transits round it, the cells under the body's disc were under the
     footprint before (or under the body, from its start): the agent's own record, and what the sim's true
-    poses say of it (a mine on any cell the body newly covers would have been under the footprint first)."""
+    poses say of it (a mine on any cell the body newly covers would have been under the footprint first: the
+    simulator's detector sees a mine anywhere along h's move of a tick, the chord between two poses)."""
     sc = scenario(SIDE_MINE % (0.88, 0.02, "thesis-robot-swing"))  # the mine out of the way
+    # and no false alarm: a keep-out on the lane's end would cut it short (what is checked is the ground)
+    sc.profiles["thesis-robot-swing"] = replace(sc.profile("r1"), detector_false_alarm_per_m=0.0)
     task = Task(task_id="sweep", robot="r1", kind="sweep",
                 lanes=((0.25, 0.2, 0.75, 0.2), (0.75, 0.32, 0.25, 0.32)))
     passed = None
+    last_h = None
     bad = []
 
     def on_tick(tick, run):
-        nonlocal passed
+        nonlocal passed, last_h
         a = run.agents["r1"]
         t = run.sim.truth().robots[0]
         cx, cy = a.ground.centres()
         body = (cx - t.x) ** 2 + (cy - t.y) ** 2 <= (a.profile.body_radius_m - 0.004) ** 2
-        if passed is None:
-            passed = body.copy()
+        if passed is None:  # the ground under the whole body where it started
+            passed = (cx - t.x) ** 2 + (cy - t.y) ** 2 <= a.profile.body_radius_m ** 2
         hx = t.x + a.profile.detector_offset_m * math.cos(t.phi)
         hy = t.y + a.profile.detector_offset_m * math.sin(t.phi)
         new = body & ~passed
         if new.any():
             bad.append((tick, int(new.sum())))
-        passed |= body | ((cx - hx) ** 2 + (cy - hy) ** 2 <= a.profile.detector_radius_m ** 2)
+        x0, y0 = last_h or (hx, hy)
+        ex, ey = hx - x0, hy - y0
+        s = np.clip(((cx - x0) * ex + (cy - y0) * ey) / max(ex * ex + ey * ey, 1e-12), 0.0, 1.0)
+        passed |= body | ((cx - x0 - s * ex) ** 2 + (cy - y0 - s * ey) ** 2 <= a.profile.detector_radius_m ** 2)
+        last_h = (hx, hy)
 
     run = drive(sc, [task], seed=3, max_ticks=6000, on_tick=on_tick)
     a = run.agents["r1"]
