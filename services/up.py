@@ -154,13 +154,13 @@ def score(scenario: Scenario, state: MissionState | None, truth: SimTruth | None
     rep = np.array([(m.x, m.y) for m in reported]).reshape(-1, 2)
     found = 0
     errors: list[float] = []
-    false = np.ones(len(rep), dtype=bool)  # reported mines with no true mine within the match radius
+    unmatched = np.ones(len(rep), dtype=bool)  # reported mines with no true mine within the match radius
     if len(true_mines) and len(rep):
         d = np.hypot(true_mines[:, None, 0] - rep[None, :, 0], true_mines[:, None, 1] - rep[None, :, 1])
         nearest_rep = d.min(axis=1)
         found = int((nearest_rep <= MATCH_RADIUS_M).sum())
         errors = [float(v) for v in nearest_rep[nearest_rep <= MATCH_RADIUS_M]]
-        false = d.min(axis=0) > MATCH_RADIUS_M
+        unmatched = d.min(axis=0) > MATCH_RADIUS_M
     confirmed = np.array([m.status == "confirmed" for m in reported], dtype=bool)
     return {
         "scenario": scenario.name,
@@ -174,10 +174,10 @@ def score(scenario: Scenario, state: MissionState | None, truth: SimTruth | None
         "time_ratio": round(truth.stamp_s / lower_bound, 3) if truth and lower_bound > 0 else None,
         "mines_true": len(true_mines),
         "mines_found": found,
-        "false_alarms": int(false.sum()),
+        "false_alarms": int(unmatched.sum()),
         # of those, the ones the fleet confirmed (the "false alarms after confirmation"); and the candidates
         # the mission ended with, neither confirmed nor rejected (reported as mines: a suspect is marked)
-        "false_alarms_confirmed": int((false & confirmed).sum()),
+        "false_alarms_confirmed": int((unmatched & confirmed).sum()),
         "candidates_open": int((~confirmed).sum()),
         "localization_error_m": round(float(np.median(errors)), 4) if errors else None,
         "collisions": truth.collisions if truth else 0,

@@ -73,11 +73,6 @@ TRAIL_STEP_M = 0.005  # the body centre's trail: a point every this far
 SWEPT_LEAD_M = 0.05
 SWEPT_DRIFT_MARGIN_M = 0.003  # the odometry's drift over ten ticks at that speed (0.0025 m), rounded up
 GROUND_STEP_M = 0.005  # the body over swept ground only: how finely the ground ahead is checked
-# a side of the body whose unknown cells ahead all lie within this of its axis (the footprint's own track and a
-# little: the ground beside it is known, the lane before swept it) is swung only as far as they need, from
-NARROW_LATERAL_M = 0.03
-NARROW_MIN_RAD = 0.3  # at least this far; a side with cells farther out swings at least swing_rad (the band)
-GROUND_SEGMENT_MAX_M = 0.06  # h's move between two poses marked on the ground as a whole (longer: lost poses)
 MIN_LANE_PREFIX_M = 0.05  # a lane's free part before a blocked one is driven as a lane if at least this long
 MAX_WEDGED_REPLANS = 12  # safety-stop replans from one place (within 2 cm) before the leg is given up
 SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cell of bearing b + this
@@ -309,8 +304,6 @@ class AgentCore:
         # over or the body has stood on, in the odometry's frame (between two recent poses its error is the
         # drift between them: millimetres); the headings of a swing under way; where the last one was made
         self.ground = GroundRecord(scenario.field.bounds)
-        self._h_prev: tuple[float, float] | None = None  # h at the pose before the last (odometry frame)
-        self._h_now: tuple[float, float] | None = None  # and at the last
         self.swing: list[float] = []
         self.last_enc: tuple[int, int, int] | None = None  # (tick, enc_l, enc_r) of the last telemetry
         self.encoder_gaps = 0  # gaps in the ticks bridged with the encoders' counts
@@ -1984,7 +1977,6 @@ class AgentCore:
         (0.002 per metre against a 2.5 cm footprint radius), and every transit after that crawled at the
         side-lead speed over ground it had swept itself."""
         hx, hy = self.odom.h
-        self._h_prev, self._h_now = self._h_now, (hx, hy)
         p = self.profile
         g = self.grid
         r_m = p.detector_radius_m
@@ -2001,13 +1993,7 @@ class AgentCore:
                                self._drift_allowance())
         if p.swing_rad <= 0.0:
             return
-        # the footprint along h's move since the last pose (a swing's tick moves h 2.8 cm at 4 rad/s: discs at
-        # the poses alone left scallops between them that the next swing had to reach again)
-        last = self._h_prev
-        if last is not None and math.hypot(hx - last[0], hy - last[1]) <= GROUND_SEGMENT_MAX_M:
-            self.ground.mark_segment(last[0], last[1], hx, hy, p.detector_radius_m)
-        else:
-            self.ground.mark(hx, hy, p.detector_radius_m)
+        self.ground.mark(hx, hy, p.detector_radius_m)
         self.ground.mark(self.odom.x, self.odom.y, p.body_radius_m)
 
     def _free_ahead(self, limit_m: float, needed_m: float) -> tuple[float, np.ndarray]:
@@ -2027,9 +2013,12 @@ class AgentCore:
                 # offsets from the body's centre now, along the heading and across it (left +)
                 dx, dy = dx + d * c, dy + d * s_
                 lateral.append(np.column_stack([dx * c + dy * s_, -dx * s_ + dy * c]))
-            elif free is None and d >= limit_m and d >= needed_m - 1e-9:
-                # (not before `needed_m`: asked for the cells a swing needs, with no limit, the scan ended at the
-                # first free step, and every swing swung both sides at swing_rad, needed or not)
+            elif free is None and d >= limit_m:
+                # asked with no limit for the cells a swing needs (`_guard_ground`), the scan ends here at the first
+                # free step, before `needed_m`, and the swing then swings both sides at swing_rad; scanning on to
+                # `needed_m` (one side where only one needs it, and narrower where the lane before swept beside the
+                # body) swept an obstacle-free field 27 % faster but on the ten trial fields mapped fewer mines with
+                # more false alarms and collisions (docs/architecture.md): kept as measured
                 break
         return (limit_m if free is None else free), (np.concatenate(lateral) if lateral else np.zeros((0, 2)))
 
@@ -2058,15 +2047,12 @@ class AgentCore:
         bearing = np.arctan2(off[:, 1], off[:, 0])
         swing = []
         for side in (1.0, -1.0):
-            sel = side * off[:, 1] > 0.01
-            b = bearing[sel] * side
+            b = bearing[side * off[:, 1] > 0.01] * side
             if len(b):
-                lo = p.swing_rad if (side * off[sel, 1]).max() > NARROW_LATERAL_M else NARROW_MIN_RAD
-                swing.append(o.phi + side * float(np.clip(b.max() - SWING_REACH_RAD, lo, SWING_MAX_RAD)))
+                swing.append(o.phi + side * float(np.clip(b.max() - SWING_REACH_RAD, p.swing_rad, SWING_MAX_RAD)))
         if not swing:
             swing = [o.phi + p.swing_rad, o.phi - p.swing_rad]
         self.swing = swing + [o.phi]
-        self._turn_sign = 0.0
         self.swing_xy = (o.x, o.y)
         self.swings += 1
         return 0.0, self._swing_step()
@@ -2074,16 +2060,10 @@ class AgentCore:
     def _swing_step(self) -> float:
         """The turn on the spot of the swing under way (0 when it has ended)."""
         while self.swing:
-            sign = self._turn_sign
             turn = self._turn_to(self.swing[0])
             if turn is not None:
                 return turn
             self.swing.pop(0)
-            # each heading of a swing lies the other way from the one before: the next turn starts reversed
-            # (`_turn_to` keeps a turn's direction past a half turn; from 0, a swing to -92 degrees after +92
-            # went on round the short way, through the back, leaving the front quadrant it was for to the last)
-            if self.swing and sign:
-                self._turn_sign = -sign
         return 0.0
 
     def _swept_until(self, leg: Leg) -> float:
