@@ -423,7 +423,8 @@ class _Side:
             d.undeclare()
 
 
-LATE_S = 2.0
+LATE_S = ARRIVE_S  # 2 s was short once on a quiet machine (CI, 2026-12-21: the put and the delete on
+# acl/no-liveliness_token not seen): the wait returns as soon as both are there
 
 
 def _exercise(a: zenoh.Session, b: zenoh.Session, prefix: str) -> dict:
