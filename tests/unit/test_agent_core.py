@@ -23,6 +23,7 @@ from services.robot_agent.control.path_following import PathTrack
 from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
+from services.sim.world import points_to_chords
 from shared.kinematics import RobotProfile, wrap_angle
 from shared.messages import MineRecord, Task, Telemetry
 from shared.scenario import Scenario, parse_scenario
@@ -1242,9 +1243,9 @@ def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
         if new.any():
             bad.append((tick, int(new.sum())))
         x0, y0 = last_h or (hx, hy)
-        ex, ey = hx - x0, hy - y0
-        s = np.clip(((cx - x0) * ex + (cy - y0) * ey) / max(ex * ex + ey * ey, 1e-12), 0.0, 1.0)
-        passed |= body | ((cx - x0 - s * ex) ** 2 + (cy - y0 - s * ey) ** 2 <= a.profile.detector_radius_m ** 2)
+        chord = points_to_chords(cx.ravel(), cy.ravel(), np.array([x0]), np.array([y0]), np.array([hx]),
+                                 np.array([hy]))[0].reshape(cx.shape)  # the simulator's detector's own distance
+        passed |= body | (chord <= a.profile.detector_radius_m)
         last_h = (hx, hy)
 
     run = drive(sc, [task], seed=3, max_ticks=6000, on_tick=on_tick)
