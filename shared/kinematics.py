@@ -94,6 +94,16 @@ class RobotProfile:
     # thesis robot's 12 cm body then runs over the 3.5 cm beside its 5 cm footprint on every lane)
     swing_rad: float = 0.0
     swing_step_m: float = 0.035  # the advance between two swings the lane spacing is made for (lane_swath_m)
+    # with a swing, along a lane: weave instead of stopping to swing (0: off): the heading swings swing_rad each
+    # side of the lane in a sine of this period while the body creeps on, at most weave_speed_mps and only as
+    # far as the ground the footprint has passed over lets it stop (services/robot_agent/agent.py `_weave`).
+    # The creep's coast after a detection (speed x stopping time: 5.8 mm) is what a mine a pass missed and a
+    # later pass found at the body's rim is left: at 4 cm/s (9.2 mm) one trial field ran over one so
+    weave_period_s: float = 0.0
+    weave_speed_mps: float = 0.025
+    # odometry integrates each tick's move as the arc the wheels drive, not SPEC 3's forward Euler (on in the
+    # weave profile, whose heading swings 0.35 rad a tick while it moves; services/robot_agent/odometry.py)
+    odometry_arcs: bool = False
     # a robot boxed in or in a pocket gets out no nearer a known mine than the body radius and the keep-out (or
     # than it stands), planned round them, or stays put; off: back along its trail, which a mine found since may
     # lie under (services/robot_agent/agent.py `_retrace`)

@@ -79,6 +79,14 @@ SWING_REACH_RAD = 0.25  # a swing to heading + b sweeps the footprint over a cel
 SWING_MAX_RAD = 1.6  # the widest swing (h abreast of the axle reaches the body's flanks)
 GAP_TURN_SLACK = 1.5  # a gap is bridged if the counts' turn is within this times the wheels' top speed over it
 CREEP_MPS = 0.02  # the slowest forward speed the guard holds the body to (slower asks for the motors' dead zone)
+WEAVE_END_M = 0.03  # a weave hands the lane back to the path controller this far from its end (point h's)
+WEAVE_ENTER_M = 0.03  # and begins only with the axle this near its line (and its heading within the swing)
+WEAVE_KPHI = 3.0  # 1/s: the heading's feedback on the weave's sine
+WEAVE_KE = 10.0  # rad/m: the heading's offset that steers the axle back onto the lane's line
+WEAVE_STEER_MAX_RAD = 0.3
+WEAVE_LEAD_S = 0.13  # the motors' dead time and time constant: the sine's turn rate is asked this early
+WEAVE_AHEAD_M = 0.08  # a weave begins where the body's way this far ahead is not all on known ground, ends where it is
+WEAVE_STALL_PERIODS = 1.5  # a weave whose body has not moved for this many periods stops, for a swing
 WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
 UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
 # a robot's own metal report is the fleet map's live record within this (the coordinator's match radius, two
@@ -312,6 +320,15 @@ class AgentCore:
         self.swing_xy: tuple[float, float] | None = None
         self.swings = 0
         self.unswept_steps = 0  # steps the body took onto ground no swing from there could reach
+        # weaving along a lane (profile.weave_period_s > 0): the sine's time, whether this and the last tick weaved,
+        # ticks the body stood still in it, where a stalled weave left off (none again until the body moves on)
+        self._weave_clock = 0.0
+        self._weaved = False
+        self._weaved_last = False
+        self._weave_still = 0
+        self._weave_stalled_xy: tuple[float, float] | None = None
+        self._h_before: tuple[float, float] | None = None
+        self.weave_ticks = 0
 
     # -- the world ------------------------------------------------------------------------------------------
     def on_other_pose(self, robot: str, x: float, y: float, phi: float, stamp_s: float) -> None:
@@ -1504,8 +1521,10 @@ class AgentCore:
         # (turning on the spot, h's: across the heading at a*w)
         vx = o.u_mps * math.cos(o.phi)
         vy = o.u_mps * math.sin(o.phi)
-        if abs(o.u_mps) < 0.02:
-            a = self.profile.detector_offset_m
+        a = self.profile.detector_offset_m
+        if self._weaved_last:  # weaving: h moves along the heading and across it at once (SPEC 3's J)
+            vx, vy = vx - o.w_radps * a * math.sin(o.phi), vy + o.w_radps * a * math.cos(o.phi)
+        elif abs(o.u_mps) < 0.02:
             vx, vy = -o.w_radps * a * math.sin(o.phi), o.w_radps * a * math.cos(o.phi)
         speed = math.hypot(vx, vy)
         lead = self.profile.detector_radius_m * 0.6
@@ -1526,8 +1545,12 @@ class AgentCore:
             self.found = f
             # turning on the spot, and staying put: in the first ticks of a forward command after a turn the
             # odometry still says "on the spot" (the motors' dead time), but the body is about to move on, and a
-            # turn look with no back-off let it coast 1.1 cm on, over the mine it had just found
-            if abs(o.u_mps) < 0.02 and abs(o.w_radps) > 0.3 and abs(self._last_u) < 0.02:
+            # turn look with no back-off let it coast 1.1 cm on, over the mine it had just found. Weaving, the
+            # body creeps only as far as stops it 5 mm short of ground not yet under the footprint (`_weave`):
+            # its coast (at most weave_speed_mps x the stopping time) does not reach a mine found there; it turns
+            # over it again as a swing does. (A mine a pass missed and a later one found may lie nearer.)
+            on_spot = abs(o.u_mps) < 0.02 and abs(self._last_u) < 0.02
+            if abs(o.w_radps) > 0.3 and (on_spot or self._weaved_last):
                 f.turn = math.copysign(1.0, o.w_radps)
                 if self._start_turn_look(f, events):
                     self.backoff = None  # h swept onto it sideways: the body stays put and turns over it again
@@ -1623,7 +1646,8 @@ class AgentCore:
         self.battery_v = tel.battery_v
         self.link_ok = True
         self._odometry(tel, dt)
-        self._mark_swept()
+        self._weaved_last, self._weaved = self._weaved, False
+        self._mark_swept(chord=self._weaved_last)
         o = self.odom
         if not self.trail or math.hypot(o.x - self.trail[-1][0], o.y - self.trail[-1][1]) >= TRAIL_STEP_M:
             self.trail.append((o.x, o.y))
@@ -1682,7 +1706,8 @@ class AgentCore:
                     u, w, started = 0.0, self._swing_step(), None
                 else:
                     u, w, gain, ex, ey, started = self._follow(events)
-                    u, w = self._guard_ground(u, w, events)
+                    if not self._weaved:  # a weave holds its own speed to the ground ahead
+                        u, w = self._guard_ground(u, w, events)
                 if started is not None:
                     new_path = started
                 u, w, stopped = self._safety_filter(u, w)
@@ -1817,6 +1842,7 @@ class AgentCore:
     def _follow(self, events: list[str]):
         """Run the path controller on the current leg; start the next legs as they come."""
         started = None
+        was = self._weaved_last  # weaved the tick before
         for _ in range(4):  # a few legs may finish in one tick (e.g. zero-length transits)
             if not self.legs:
                 self._maybe_finish(events)
@@ -1889,6 +1915,8 @@ class AgentCore:
                 fast = leg.progress_m + ahead < leg.swept_until_m
                 speed = self.safe_speed if fast else min(leg.speed_mps, self.side_safe_speed)
             speed = min(speed, self._ramp_down(leg))
+            if self.profile.weave_period_s > 0.0 and (cmd := self._weave(leg, was)):
+                return cmd[0], cmd[1], 0.0, 0.0, 0.0, started
             out = path_step((o.x, o.y, o.phi), leg.track, leg.progress_m, self.profile,
                             max_speed_mps=speed, tolerance_m=tol)
             leg.progress_m = out.progress_m
@@ -1966,7 +1994,7 @@ class AgentCore:
     def _drift_allowance(self) -> float:
         return self.profile.odometry_drift_per_m * self.odom.distance_m
 
-    def _mark_swept(self) -> None:
+    def _mark_swept(self, *, chord: bool = False) -> None:
         """Credit the cells under the detector's footprint at h (their centres' depth inside it, plus the drift
         allowance now: `swept_credit`); with a swing, the footprint and the body's disc as ground the body may
         go on (`ground`).
@@ -1993,6 +2021,17 @@ class AgentCore:
                                self._drift_allowance())
         if p.swing_rad <= 0.0:
             return
+        before, self._h_before = self._h_before, (hx, hy)
+        if chord and before is not None:
+            # weaving, h moves up to 2.4 cm a tick: the footprint along its way since the last tick (a chord of
+            # its arc round the axle; the footprint shrunk by the arc's sagitta so the chord's discs lie on it)
+            step = math.hypot(hx - before[0], hy - before[1])
+            sag = step * step / (8.0 * p.detector_offset_m)
+            n = int(step / 0.004)
+            for k in range(1, n + 1):
+                f = k / (n + 1)
+                self.ground.mark(before[0] + f * (hx - before[0]), before[1] + f * (hy - before[1]),
+                                 p.detector_radius_m - sag)
         self.ground.mark(hx, hy, p.detector_radius_m)
         self.ground.mark(self.odom.x, self.odom.y, p.body_radius_m)
 
@@ -2056,6 +2095,68 @@ class AgentCore:
         self.swing_xy = (o.x, o.y)
         self.swings += 1
         return 0.0, self._swing_step()
+
+    def _weave(self, leg: Leg, was: bool) -> tuple[float, float] | None:
+        """Along a straight lane, with a swing (profile.swing_rad > 0, weave_period_s > 0): the heading swings
+        swing_rad each side of the lane's in a sine of weave_period_s (point h sweeps the band the lanes are
+        spaced for) while the body creeps on, at weave_speed_mps at most and only as fast as stops it within
+        the ground known ahead along its heading (`_free_ahead`, the guard's rule; standing still while the
+        swing sweeps on, where that ground runs out). It begins on the lane's line heading along it, hands the
+        lane back to the path controller WEAVE_END_M short of its end, and stops for a swing on the spot where
+        the body stood still for WEAVE_STALL_PERIODS (none again until the body has moved 2 cm). None: not
+        weaving (the path controller drives)."""
+        p = self.profile
+        tr = leg.track
+        if (leg.kind not in ("lane", "transit") or leg.own_look or tr is None or self.swing
+                or self.backoff is not None or p.swing_rad <= 0.0):
+            return None
+        (x0, y0), (x1, y1) = tr.points[0], tr.points[-1]
+        length = math.hypot(x1 - x0, y1 - y0)
+        if length < WEAVE_END_M + 0.02 or abs(length - tr.length_m) > 1e-3:
+            return None  # not a straight lane (a detour's curve)
+        dx, dy = (x1 - x0) / length, (y1 - y0) / length
+        o = self.odom
+        rel = float(wrap_angle(o.phi - math.atan2(dy, dx)))
+        s_h = (o.x - x0) * dx + (o.y - y0) * dy + p.detector_offset_m
+        e = -(o.x - x0) * dy + (o.y - y0) * dx
+        rem = length - s_h
+        if self._weave_stalled_xy is not None:
+            if math.hypot(o.x - self._weave_stalled_xy[0], o.y - self._weave_stalled_xy[1]) < 0.02:
+                return None
+            self._weave_stalled_xy = None
+        t = self._weave_clock if was else None
+        # only where the ground ahead is not known (a lane beside a swept one, a transit back over its own
+        # lane: the path controller goes faster there)
+        ahead, _ = self._free_ahead(WEAVE_AHEAD_M, 0.0)
+        om = 2.0 * math.pi / p.weave_period_s
+        if t is None:
+            if (rem < WEAVE_END_M + 0.02 or abs(rel) >= p.swing_rad or abs(e) > WEAVE_ENTER_M
+                    or ahead >= WEAVE_AHEAD_M):
+                return None
+            # the sine's phase that has the heading where it is, turning the way it turns
+            t = math.asin(rel / p.swing_rad) / om
+            if o.w_radps < -0.3:
+                t = p.weave_period_s / 2.0 - t
+            self._weave_still = 0
+        elif rem < 0.01 or (abs(rel) < 0.15 and (rem < WEAVE_END_M or ahead >= WEAVE_AHEAD_M)):
+            return None
+        steer = float(np.clip(-WEAVE_KE * e, -WEAVE_STEER_MAX_RAD, WEAVE_STEER_MAX_RAD))
+        phi_d = p.swing_rad * math.sin(om * t) + steer
+        w = p.swing_rad * om * math.cos(om * (t + WEAVE_LEAD_S)) + WEAVE_KPHI * float(wrap_angle(phi_d - rel))
+        w = float(np.clip(w, -p.turn_rate_radps, p.turn_rate_radps))
+        look = p.weave_speed_mps * p.stopping_time_s + 2 * GROUND_STEP_M
+        free, _ = self._free_ahead(look, 0.0)
+        u = p.weave_speed_mps if free >= look else max(0.0, (free - GROUND_STEP_M) / p.stopping_time_s)
+        u = min(u, p.weave_speed_mps)
+        self._weave_still = self._weave_still + 1 if u <= 0.0 else 0
+        if self._weave_still * p.control_period_s > WEAVE_STALL_PERIODS * p.weave_period_s:
+            self._weave_stalled_xy = (o.x, o.y)
+            return None
+        leg.progress_m = max(leg.progress_m, min(s_h, tr.length_m))
+        self._weave_clock = t + p.control_period_s
+        self._weaved = True
+        self.weave_ticks += 1
+        return limit_wheels(u, w, p)
 
     def _swing_step(self) -> float:
         """The turn on the spot of the swing under way (0 when it has ended)."""

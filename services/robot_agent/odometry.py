@@ -22,12 +22,24 @@ class Odometry:
     w_radps: float = 0.0
 
     def update(self, wheel_l_radps: float, wheel_r_radps: float, dt_s: float) -> None:
-        """Integrate one tick of measured wheel speeds with the forward Euler of SPEC section 3."""
+        """Integrate one tick of measured wheel speeds (the tick's means, from the encoders' counts): SPEC 3's
+        forward Euler (the whole move along the tick's end heading), or with `profile.odometry_arcs` the arc
+        they drive (the chord at the mid heading, sinc(w dt / 2) of the arc long). Euler is exact only driving
+        straight or turning on the spot: with the heading swinging 0.35 rad a tick as the body creeps on
+        (`weave_period_s`) it drifted 2.9-3.7 cm in 36 m of travel, arcs 0.4-1.6 cm (docs/architecture.md)."""
         u, w = uw_from_wheels(wheel_r_radps, wheel_l_radps, self.profile)
         self.u_mps, self.w_radps = u, w
-        self.phi = float(wrap_angle(self.phi + dt_s * w))
-        self.x += dt_s * u * math.cos(self.phi)
-        self.y += dt_s * u * math.sin(self.phi)
+        if self.profile.odometry_arcs:
+            half = 0.5 * dt_s * w
+            ds = dt_s * u * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+            mid = self.phi + half
+            self.x += ds * math.cos(mid)
+            self.y += ds * math.sin(mid)
+            self.phi = float(wrap_angle(self.phi + dt_s * w))
+        else:
+            self.phi = float(wrap_angle(self.phi + dt_s * w))
+            self.x += dt_s * u * math.cos(self.phi)
+            self.y += dt_s * u * math.sin(self.phi)
         ds = abs(u) * dt_s + abs(w) * dt_s * self.profile.wheel_separation_m / 2
         self.distance_m += ds
         self.sigma_m = self.profile.odometry_drift_per_m * self.distance_m

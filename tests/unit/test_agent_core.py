@@ -24,7 +24,7 @@ from services.robot_agent.odometry import Odometry
 from services.robot_agent.planning import get_planner
 from services.sim.core import Contact, SimCore
 from services.sim.world import points_to_chords
-from shared.kinematics import RobotProfile, wrap_angle
+from shared.kinematics import RobotProfile, uw_from_wheels, wrap_angle
 from shared.messages import MineRecord, Task, Telemetry
 from shared.scenario import Scenario, parse_scenario
 
@@ -770,6 +770,28 @@ def test_odometry_sigma_grows_with_distance(wheels):
     assert math.isclose(o.sigma_m, p.odometry_drift_per_m * o.distance_m, rel_tol=1e-9, abs_tol=1e-15)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), st.integers(1, 80))
+def test_odometry_of_steady_wheel_speeds_stays_on_their_arc(wl, wr, ticks):
+    """Steady wheel speeds drive an arc (or a line, or a turn on the spot): with `odometry_arcs` (the weave
+    profile's) the pose lies on it tick after tick, to a micrometre (the mid-heading chord, sinc long). SPEC 3's
+    forward Euler, the default, steps off it by up to u dt sin(w dt / 2) a tick: a weaving robot's heading
+    swings 0.35 rad a tick."""
+    p = RobotProfile(odometry_arcs=True)
+    o = Odometry(0.1, -0.2, 0.3, p)
+    u, w = uw_from_wheels(wr, wl, p)
+    for k in range(1, ticks + 1):
+        o.update(wl, wr, p.control_period_s)
+        t = k * p.control_period_s
+        if abs(w) > 1e-9:
+            x = 0.1 + u / w * (math.sin(0.3 + w * t) - math.sin(0.3))
+            y = -0.2 - u / w * (math.cos(0.3 + w * t) - math.cos(0.3))
+        else:
+            x, y = 0.1 + u * t * math.cos(0.3), -0.2 + u * t * math.sin(0.3)
+        assert math.hypot(o.x - x, o.y - y) < 1e-6, (k, o.x, o.y, x, y)
+        assert abs(wrap_angle(o.phi - 0.3 - w * t)) < 1e-9
+
+
 STRAIGHT = """
 name = "straight"
 [field]
@@ -1189,14 +1211,16 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
 SIDE_MINE = ONE_MINE.replace('start = [0.1, 0.2, 0.0]\n', 'start = [0.1, 0.2, 0.0]\nprofile = "%s"\n')  # and a profile
 
 
-@pytest.mark.parametrize("profile", ["thesis-robot", "thesis-robot-swing"])
+@pytest.mark.parametrize("profile", ["thesis-robot", "thesis-robot-swing", "thesis-robot-weave"])
 def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(profile):
     """A mine 4-5 cm beside a lane's track lies under the 12 cm body but outside the 5 cm footprint: the
     thesis robot driving straight runs over it undetected. Swinging (profile.swing_rad), the robot stops
-    before its body enters ground the detector has not passed over and turns h over it: the mine is found and
-    never run over. The body's cells are checked against the agent's own ground record on every tick."""
+    before its body enters ground the detector has not passed over and turns h over it; weaving
+    (profile.weave_period_s), h swings over it while the body creeps on over the ground swept: either way the
+    mine is found and never run over. The body's cells are checked against the agent's own ground record on
+    every tick."""
     found = run_over = 0
-    swings = []
+    swings, weaved = [], []
     for seed in range(10):
         rng = np.random.default_rng(seed)
         mine = (0.5 + rng.uniform(-0.03, 0.03), 0.2 + rng.choice([-1, 1]) * rng.uniform(0.04, 0.05))
@@ -1207,22 +1231,26 @@ def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(pr
         found += any(d.kind == "metal" and math.hypot(d.x - mine[0], d.y - mine[1]) < 0.05
                      for _, d in run.detections["r1"])
         swings.append(run.agents["r1"].swings)
-    print(f"\n{profile}: 10 runs, {found} found, {run_over} run over, swings per run {swings}")
+        weaved.append(run.agents["r1"].weave_ticks)
+    print(f"\n{profile}: 10 runs, {found} found, {run_over} run over, swings per run {swings}, ticks weaved {weaved}")
     if profile == "thesis-robot":
         assert run_over >= 8, "the straight lane no longer runs over a mine beside its footprint: the test's premise"
     else:
         assert run_over == 0, f"{run_over} of 10 runs drove the body over the mine beside the track"
         assert found >= 9, f"the swing found the mine beside the track in {found} of 10 runs"
+        if profile == "thesis-robot-weave":  # (a false alarm at the lane's start may leave a run nothing to weave)
+            assert sum(n > 50 for n in weaved) >= 8, f"lanes not weaved: ticks weaved {weaved}"
 
 
-def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
-    """On every tick of a lane and the transits round it, the cells under the body's disc were under the
-    footprint before (or under the body, from its start): the agent's own record, and what the sim's true
-    poses say of it (a mine on any cell the body newly covers would have been under the footprint first: the
-    simulator's detector sees a mine anywhere along h's move of a tick, the chord between two poses)."""
-    sc = scenario(SIDE_MINE % (0.88, 0.02, "thesis-robot-swing"))  # the mine out of the way
+def _two_lanes_on_swept_ground(profile: str):
+    """Two lanes and the transits round them with the swing or weave profile, checked on every tick: the
+    cells under the body's disc were under the footprint before (or under the body, from its start), by what
+    the sim's true poses say of it (a mine on any cell the body newly covers would have been under the
+    footprint first: the simulator's detector sees a mine anywhere along h's move of a tick, the chord between
+    two poses). Returns the run and the ticks the body went on such cells, with how many."""
+    sc = scenario(SIDE_MINE % (0.88, 0.02, profile))  # the mine out of the way
     # and no false alarm: a keep-out on the lane's end would cut it short (what is checked is the ground)
-    sc.profiles["thesis-robot-swing"] = replace(sc.profile("r1"), detector_false_alarm_per_m=0.0)
+    sc.profiles[profile] = replace(sc.profile("r1"), detector_false_alarm_per_m=0.0)
     task = Task(task_id="sweep", robot="r1", kind="sweep",
                 lanes=((0.25, 0.2, 0.75, 0.2), (0.75, 0.32, 0.25, 0.32)))
     passed = None
@@ -1248,11 +1276,32 @@ def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
         passed |= body | (chord <= a.profile.detector_radius_m)
         last_h = (hx, hy)
 
-    run = drive(sc, [task], seed=3, max_ticks=6000, on_tick=on_tick)
+    return drive(sc, [task], seed=3, max_ticks=6000, on_tick=on_tick), bad
+
+
+def test_with_a_swing_the_body_only_goes_on_ground_the_detector_passed_over():
+    """Swinging on the spot before the body would go on ground not yet under the footprint: never on it."""
+    run, bad = _two_lanes_on_swept_ground("thesis-robot-swing")
     a = run.agents["r1"]
     assert a.lanes_done == 2, run.events["r1"][-10:]
     assert a.swings > 5
     assert not bad, f"the body went on {sum(n for _, n in bad)} cells never under the footprint, first {bad[:5]}"
+
+
+def test_weaving_the_body_only_goes_on_ground_the_detector_passed_over_in_less_time_than_swinging():
+    """Weaving (the heading swinging in a sine while the body creeps on as far as the ground swept lets it
+    stop): the body never on ground not yet under the footprint either, and the two lanes done in at most
+    70 % of the time the swing takes (measured: 62 %, 741 ticks against 1203, creeping at 2.5 cm/s; 51 % at
+    4 cm/s)."""
+    run, bad = _two_lanes_on_swept_ground("thesis-robot-weave")
+    swing, _ = _two_lanes_on_swept_ground("thesis-robot-swing")
+    a = run.agents["r1"]
+    print(f"\ntwo lanes: weaving {run.ticks} ticks ({a.weave_ticks} weaved, {a.swings} swings), swinging "
+          f"{swing.ticks} ticks ({swing.agents['r1'].swings} swings)")
+    assert a.lanes_done == 2, run.events["r1"][-10:]
+    assert a.weave_ticks > 100
+    assert not bad, f"the body went on {sum(n for _, n in bad)} cells never under the footprint, first {bad[:5]}"
+    assert run.ticks <= 0.7 * swing.ticks, f"weaving took {run.ticks} ticks, swinging {swing.ticks}"
 
 
 @pytest.mark.parametrize("turning", [True, False])
