@@ -8,7 +8,9 @@ since the gap lanes reach beside detected mines), no run over a detected mine, n
 allocation and the transit caution became the defaults), few false alarms after confirmation (the issue's bar;
 the candidates a mission ends with are reported as suspects and printed apart);
 the issue's targets not met yet by one pass (mines found >= 98 %, the time ratio <= 1.3) are printed beside
-them. The same fields with two detector passes over every point (`mission.passes = 2`) must map 98 %.
+them. The same fields with two detector passes over every point (`mission.passes = 2`) must map 98 %; with the
+swing and the weave profiles (the body over swept ground only) they must run over a tenth of the straight lanes'
+undetected mines at most, and the weave must finish more of them, sooner, than the swing.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import pytest
 from services.trials import Trial, run_trials, trial_set
 from tests.conftest import REPO
 
-# the fixtures run 52 whole missions (two workers), about an hour on this machine: `make test-trials` runs
+# the fixtures run 52 whole missions (two workers), about an hour and a half on this machine: `make test-trials` runs
 # them; `make test` runs the arena test below in a separate, quick form
 pytestmark = [pytest.mark.trials, pytest.mark.timeout(3600)]
 
@@ -106,6 +108,34 @@ def test_the_swing_sweep_keeps_the_body_off_ground_no_detector_swept(results, sw
     swing = sum(s["mines_run_over"] for s in swing_results)
     assert swing <= max(2, straight / 10), f"the swing ran over {swing} mines, the straight lanes {straight}"
     assert sum(s["collisions"] for s in swing_results) <= 2
+
+
+@pytest.fixture(scope="module")
+def weave_results() -> list[dict]:
+    return run_trials([dataclasses.replace(t, profile="thesis-robot-weave") for t in trial_set(10)])
+
+
+def test_the_weave_keeps_the_body_off_ground_no_detector_swept_and_finishes_sooner(results, swing_results,
+                                                                                   weave_results):
+    """The same ten fields weaving (the weave profile: the heading swinging in a sine while the body creeps on
+    over swept ground, instead of stopping for every swing): as few runs over undetected mines as the swing
+    allows, none over a detected one, no more collisions, and more of the missions done within the limit, in
+    less mission time over the fields, than swinging; the mines it maps printed beside the swing's."""
+    print("\nweave sweep: field, coverage, found (swing), FA (confirmed), collisions, run-overs (all / of detected), "
+          "time (swing), done (swing)")
+    for s, w in zip(weave_results, swing_results, strict=True):
+        print(f"{s['scenario']:32s} {s['coverage']:.3f}  {s['mines_found']:2d}/{s['mines_true']:<2d} "
+              f"({w['mines_found']:2d})  {s['false_alarms']:2d} ({s['false_alarms_confirmed']})  {s['collisions']:2d}  "
+              f"{s['mines_run_over']:3d} / {s['mines_run_over_known']}  {s['sim_time_s']:7.1f} ({w['sim_time_s']:7.1f})  "
+              f"{s['completed']} ({w['completed']})")
+    for s in weave_results:
+        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
+    straight = sum(s["mines_run_over"] for s in results["sweep"])
+    weave = sum(s["mines_run_over"] for s in weave_results)
+    assert weave <= max(2, straight / 10), f"the weave ran over {weave} mines, the straight lanes {straight}"
+    assert sum(s["collisions"] for s in weave_results) <= max(2, sum(s["collisions"] for s in swing_results))
+    assert sum(s["completed"] for s in weave_results) > sum(s["completed"] for s in swing_results)
+    assert sum(s["sim_time_s"] for s in weave_results) < 0.8 * sum(s["sim_time_s"] for s in swing_results)
 
 
 @pytest.fixture(scope="module")
