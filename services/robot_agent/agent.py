@@ -2097,14 +2097,15 @@ class AgentCore:
         return 0.0, self._swing_step()
 
     def _weave(self, leg: Leg, was: bool) -> tuple[float, float] | None:
-        """Along a straight lane, with a swing (profile.swing_rad > 0, weave_period_s > 0): the heading swings
-        swing_rad each side of the lane's in a sine of weave_period_s (point h sweeps the band the lanes are
-        spaced for) while the body creeps on, at weave_speed_mps at most and only as fast as stops it within
-        the ground known ahead along its heading (`_free_ahead`, the guard's rule; standing still while the
-        swing sweeps on, where that ground runs out). It begins on the lane's line heading along it, hands the
-        lane back to the path controller WEAVE_END_M short of its end, and stops for a swing on the spot where
-        the body stood still for WEAVE_STALL_PERIODS (none again until the body has moved 2 cm). None: not
-        weaving (the path controller drives)."""
+        """Along a straight lane, or a transit's straight hop, whose way ahead is not all on known ground, with a
+        swing (profile.swing_rad > 0, weave_period_s > 0): the heading swings swing_rad each side of the leg's
+        in a sine of weave_period_s (point h sweeps the band the lanes are spaced for) while the body creeps
+        on, at weave_speed_mps at most and only as fast as stops it within the ground known ahead along its
+        heading (`_free_ahead`, the guard's rule; standing still while the swing sweeps on, where that ground
+        runs out). It begins near the leg's line with the heading within the swing (at the sine's phase for
+        it), hands the leg back to the path controller WEAVE_END_M short of its end or where the way ahead is
+        all known, and stops for a swing on the spot where the body stood still for WEAVE_STALL_PERIODS (none
+        again until the body has moved 2 cm). None: not weaving (the path controller drives)."""
         p = self.profile
         tr = leg.track
         if (leg.kind not in ("lane", "transit") or leg.own_look or tr is None or self.swing
@@ -2145,7 +2146,7 @@ class AgentCore:
         w = p.swing_rad * om * math.cos(om * (t + WEAVE_LEAD_S)) + WEAVE_KPHI * float(wrap_angle(phi_d - rel))
         w = float(np.clip(w, -p.turn_rate_radps, p.turn_rate_radps))
         look = p.weave_speed_mps * p.stopping_time_s + 2 * GROUND_STEP_M
-        free, _ = self._free_ahead(look, 0.0)
+        free = min(ahead, look)  # (what `_free_ahead(look, 0.0)` says: its scan to WEAVE_AHEAD_M begins the same)
         u = p.weave_speed_mps if free >= look else max(0.0, (free - GROUND_STEP_M) / p.stopping_time_s)
         u = min(u, p.weave_speed_mps)
         self._weave_still = self._weave_still + 1 if u <= 0.0 else 0
