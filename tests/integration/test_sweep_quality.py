@@ -93,6 +93,16 @@ def swing_results() -> list[dict]:
     return run_trials([dataclasses.replace(t, profile="thesis-robot-swing") for t in trial_set(10)])
 
 
+def _assert_off_unswept_ground(name: str, runs: list[dict], results) -> None:
+    """A sweep with the body over swept ground only: never over a detected mine, and over a tenth of the mines
+    the straight lanes run over undetected at most (those its passes missed)."""
+    for s in runs:
+        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
+    straight = sum(s["mines_run_over"] for s in results["sweep"])
+    over = sum(s["mines_run_over"] for s in runs)
+    assert over <= max(2, straight / 10), f"the {name} ran over {over} mines, the straight lanes {straight}"
+
+
 def test_the_swing_sweep_keeps_the_body_off_ground_no_detector_swept(results, swing_results):
     """The same ten fields with the swing profile (the body only on ground its detector has passed over):
     runs over mines nobody had detected fall to a tenth of the straight lanes' at most, none over a detected
@@ -102,11 +112,7 @@ def test_the_swing_sweep_keeps_the_body_off_ground_no_detector_swept(results, sw
         print(f"{s['scenario']:32s} {s['coverage']:.3f}  {s['mines_found']:2d}/{s['mines_true']:<2d}  "
               f"{s['false_alarms']:2d}  {s['collisions']:2d}  {s['mines_run_over']:3d} / {s['mines_run_over_known']}  "
               f"{s['completed']}")
-    for s in swing_results:
-        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
-    straight = sum(s["mines_run_over"] for s in results["sweep"])
-    swing = sum(s["mines_run_over"] for s in swing_results)
-    assert swing <= max(2, straight / 10), f"the swing ran over {swing} mines, the straight lanes {straight}"
+    _assert_off_unswept_ground("swing", swing_results, results)
     assert sum(s["collisions"] for s in swing_results) <= 2
 
 
@@ -128,11 +134,7 @@ def test_the_weave_keeps_the_body_off_ground_no_detector_swept_and_finishes_soon
               f"({w['mines_found']:2d})  {s['false_alarms']:2d} ({s['false_alarms_confirmed']})  {s['collisions']:2d}  "
               f"{s['mines_run_over']:3d} / {s['mines_run_over_known']}  {s['sim_time_s']:7.1f} ({w['sim_time_s']:7.1f})  "
               f"{s['completed']} ({w['completed']})")
-    for s in weave_results:
-        assert s["mines_run_over_known"] == 0, f"{s['scenario']}: ran over a detected mine: {s}"
-    straight = sum(s["mines_run_over"] for s in results["sweep"])
-    weave = sum(s["mines_run_over"] for s in weave_results)
-    assert weave <= max(2, straight / 10), f"the weave ran over {weave} mines, the straight lanes {straight}"
+    _assert_off_unswept_ground("weave", weave_results, results)
     assert sum(s["collisions"] for s in weave_results) <= max(2, sum(s["collisions"] for s in swing_results))
     assert sum(s["completed"] for s in weave_results) > sum(s["completed"] for s in swing_results)
     assert sum(s["sim_time_s"] for s in weave_results) < 0.8 * sum(s["sim_time_s"] for s in swing_results)
