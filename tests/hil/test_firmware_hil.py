@@ -7,15 +7,18 @@ The host answers every telemetry with one command, as the agent does, so the tes
 from __future__ import annotations
 
 import json
+import math
 import random
 import statistics
 import time
 
+import numpy as np
 import pytest
 
+from services.robot_agent.agent import WEAVE_LEAD_S
 from services.robot_agent.serial_link import SerialLink
 from shared import robot_protocol as rp
-from shared.kinematics import RobotProfile, uw_from_wheels, wheels_from_uw
+from shared.kinematics import RobotProfile, load_profile, uw_from_wheels, wheels_from_uw
 from shared.messages import Telemetry
 
 PROFILE = RobotProfile()
@@ -77,6 +80,36 @@ def test_velocity_reaches_wheel_speeds_and_uw_match(harness):
         assert link.stats["lines_rejected"] == 0 and link.stats["telemetry_gaps"] == 0
     finally:
         link.close()
+
+
+def test_the_firmware_follows_the_weave(harness):
+    """The weave profile's heading sine (services/robot_agent/agent.py `_weave`: 50 degrees each side, 1.6 s,
+    the turn rate asked 0.13 s early, creeping at 2.5 cm/s), sent open loop: the firmware's 100 ms wheel PID
+    swings the heading within 20 % of the sine's amplitude (measured 0.91 rad for 0.87; the simulator's
+    modelled firmware 0.76), its turn rate within the profile's turn rate on the spot."""
+    p = load_profile("thesis-robot-weave")
+    om = 2.0 * math.pi / p.weave_period_s
+    link = open_link(harness)
+    ws = []
+    try:
+        start = None
+        while True:
+            tel = link.read_telemetry(READ_TIMEOUT_S)
+            assert tel is not None, f"no telemetry for {READ_TIMEOUT_S} s: the firmware hung"
+            start = tel.stamp_s if start is None else start
+            t = tel.stamp_s - start
+            ws.append(uw_from_wheels(tel.wheel_r_radps, tel.wheel_l_radps, PROFILE)[1])
+            if t >= 5 * p.weave_period_s:
+                break
+            link.send_command(p.weave_speed_mps, p.swing_rad * om * math.cos(om * (t + WEAVE_LEAD_S)))
+    finally:
+        link.close()
+    heading = np.cumsum(np.asarray(ws) * TICK_S)[len(ws) // 4:]  # after the first period and a quarter
+    amplitude = (heading.max() - heading.min()) / 2.0
+    print(f"\nweave on the firmware: heading swing {amplitude:.3f} rad for {p.swing_rad:.3f}, "
+          f"peak turn rate {max(abs(w) for w in ws):.2f} rad/s")
+    assert amplitude == pytest.approx(p.swing_rad, rel=0.2)
+    assert max(abs(w) for w in ws) <= p.turn_rate_radps
 
 
 def test_stalled_wheel_is_visible_in_telemetry(harness):
