@@ -2024,14 +2024,10 @@ class AgentCore:
         before, self._h_before = self._h_before, (hx, hy)
         if chord and before is not None:
             # weaving, h moves up to 2.4 cm a tick: the footprint along its way since the last tick (a chord of
-            # its arc round the axle; the footprint shrunk by the arc's sagitta so the chord's discs lie on it)
+            # its arc round the axle; the footprint shrunk by the arc's sagitta so the chord's capsule lies on it)
             step = math.hypot(hx - before[0], hy - before[1])
             sag = step * step / (8.0 * p.detector_offset_m)
-            n = int(step / 0.004)
-            for k in range(1, n + 1):
-                f = k / (n + 1)
-                self.ground.mark(before[0] + f * (hx - before[0]), before[1] + f * (hy - before[1]),
-                                 p.detector_radius_m - sag)
+            self.ground.mark_segment(before[0], before[1], hx, hy, p.detector_radius_m - sag)
         self.ground.mark(hx, hy, p.detector_radius_m)
         self.ground.mark(self.odom.x, self.odom.y, p.body_radius_m)
 

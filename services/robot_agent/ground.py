@@ -52,6 +52,28 @@ class GroundRecord:
         rs, cs, dx, dy = d
         self.known[rs, cs] |= dx * dx + dy * dy <= rad * rad
 
+    def mark_segment(self, x0: float, y0: float, x1: float, y1: float, radius_m: float) -> None:
+        """The cells all of which lie within `radius_m` of the segment (x0, y0)-(x1, y1) are known: the ground
+        a footprint passed over moving straight between two poses (the simulator's detector sees a mine
+        anywhere along that chord; a weave's arc of a tick lies within its sagitta, a millimetre, of it)."""
+        rad = radius_m - self._half
+        ex, ey = x1 - x0, y1 - y0
+        n2 = ex * ex + ey * ey
+        if rad <= 0:
+            return
+        if n2 < 1e-12:
+            self.mark(x0, y0, radius_m)
+            return
+        # the discs' box about the midpoint covers the capsule: the half length plus the radius each way
+        half = 0.5 * math.sqrt(n2)
+        if (d := self._disc(0.5 * (x0 + x1), 0.5 * (y0 + y1), rad + half)) is None:
+            return
+        rs, cs, dx, dy = d
+        px, py = dx + 0.5 * ex, dy + 0.5 * ey  # offsets from (x0, y0)
+        t = np.clip((px * ex + py * ey) / n2, 0.0, 1.0)
+        qx, qy = px - t * ex, py - t * ey
+        self.known[rs, cs] |= qx * qx + qy * qy <= rad * rad
+
     def unknown(self, x: float, y: float, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
         """Offsets (dx, dy) from (x, y) of the cells not known any part of which lies within `radius_m`."""
         rad = radius_m + self._half
