@@ -155,8 +155,11 @@ def partition_policy(m: FieldMission, cut_at: float, healed_at: float) -> dict:
     for t, ev in coord:
         if ev["kind"] == "robot_lost" and cut_at <= t:
             lost.setdefault(ev["robot"], t)
+    # a robot back from the cut that goes on with its own task (`Mission._readopt`) is given nobody's work: a CI
+    # run of 2026-12-21 had r2 back on its own package before another robot of the cut was declared lost
     early = [ev["text"] for robot, t_lost in lost.items() for t, ev in coord
-             if ev["kind"] == "task_assigned" and cut_at <= t < t_lost and ev["robot"] != robot]
+             if ev["kind"] == "task_assigned" and cut_at <= t < t_lost and ev["robot"] != robot
+             and "goes on with task" not in ev["text"]]
     return {
         "lost": sorted(lost),
         "early": early,
