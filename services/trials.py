@@ -31,7 +31,8 @@ class Trial:
     width_m: float | None = None
     height_m: float | None = None
     scenario: str | None = None  # a scenario file instead of a random field (robots, mines, obstacles unused)
-    profile: str = "thesis-robot"  # every robot's (shared/profiles): "thesis-robot-swing" swings, "-weave" weaves
+    profile: str = "thesis-robot"  # every robot's (shared/profiles): the default weaves; "thesis-robot-straight"
+    # drives straight lanes, "thesis-robot-swing" swings on the spot
     lane_overlap: float | None = None  # the mission's (metres; None: the scenario's default, 0.005)
     passes: int | None = None  # the mission's detector passes over each point (None: the scenario's, 1)
 

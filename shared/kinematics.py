@@ -89,21 +89,23 @@ class RobotProfile:
     path_gain: float = 12.0
     path_vmax_mps: float = 0.2
     turn_rate_radps: float = 4.0  # fastest turn on the spot (the body stays put; point h sweeps at a*w)
-    # the body over swept ground only: before the body would move onto ground the detector has not passed over,
+    # the sweep (a sweep mission's; navigate and explore drive as the thesis did): the default weaves, below;
+    # `thesis-robot-straight` sets the three settings of the weave off and sweeps straight lanes.
+    # The body over swept ground only: before the body would move onto ground the detector has not passed over,
     # the robot stops and swings h over it, turning on the spot this far each side of its heading (0: off; the
     # thesis robot's 12 cm body then runs over the 3.5 cm beside its 5 cm footprint on every lane)
-    swing_rad: float = 0.0
+    swing_rad: float = 0.8727
     swing_step_m: float = 0.035  # the advance between two swings the lane spacing is made for (lane_swath_m)
     # with a swing, along a lane: weave instead of stopping to swing (0: off): the heading swings swing_rad each
     # side of the lane in a sine of this period while the body creeps on, at most weave_speed_mps and only as
     # far as the ground the footprint has passed over lets it stop (services/robot_agent/agent.py `_weave`).
     # The creep's coast after a detection (speed x stopping time: 5.8 mm) is what a mine a pass missed and a
     # later pass found at the body's rim is left: at 4 cm/s (9.2 mm) one trial field ran over one so
-    weave_period_s: float = 0.0
+    weave_period_s: float = 1.6
     weave_speed_mps: float = 0.025
-    # odometry integrates each tick's move as the arc the wheels drive, not SPEC 3's forward Euler (on in the
-    # weave profile, whose heading swings 0.35 rad a tick while it moves; services/robot_agent/odometry.py)
-    odometry_arcs: bool = False
+    # odometry integrates each tick's move as the arc the wheels drive, not SPEC 3's forward Euler (on with the
+    # weave, whose heading swings 0.35 rad a tick while it moves; services/robot_agent/odometry.py)
+    odometry_arcs: bool = True
     # a robot boxed in or in a pocket gets out no nearer a known mine than the body radius and the keep-out (or
     # than it stands), planned round them, or stays put; off: back along its trail, which a mine found since may
     # lie under (services/robot_agent/agent.py `_retrace`)

@@ -312,6 +312,9 @@ class AgentCore:
         # over or the body has stood on, in the odometry's frame (between two recent poses its error is the
         # drift between them: millimetres); the headings of a swing under way; where the last one was made
         self.ground = GroundRecord(scenario.field.bounds)
+        # a sweep mission's rule: the thesis's tasks (navigate, explore: each robot to its goal) drive as the
+        # thesis robot did, the body over whatever lies on its way (the baseline the sweep is measured against)
+        self.swept_ground_only = profile.swing_rad > 0.0 and scenario.mission.kind == "sweep"
         self.swing: list[float] = []
         self.last_enc: tuple[int, int, int] | None = None  # (tick, enc_l, enc_r) of the last telemetry
         self.encoder_gaps = 0  # gaps in the ticks bridged with the encoders' counts
@@ -2019,7 +2022,7 @@ class AgentCore:
             by = g.origin_m[1] + (r0 + 0.5) * g.cell_m - hy
             _cells.credit_disc(self.swept_credit, ra, rb, ca, cb, r0, c0, g.cell_m, bx, by, r_m,
                                self._drift_allowance())
-        if p.swing_rad <= 0.0:
+        if not self.swept_ground_only:
             return
         before, self._h_before = self._h_before, (hx, hy)
         if chord and before is not None:
@@ -2058,13 +2061,14 @@ class AgentCore:
         return (limit_m if free is None else free), (np.concatenate(lateral) if lateral else np.zeros((0, 2)))
 
     def _guard_ground(self, u: float, w: float, events: list[str]) -> tuple[float, float]:
-        """The body onto ground the detector has passed over only (profile.swing_rad > 0). Driving forward,
-        the speed is held to what stops the body within the ground known ahead; with none known ahead, the
-        robot stops and swings h over it: turning on the spot (the body moves nowhere) to swing_rad each side
-        it is needed on, and back. A place swung from already (the rest is beyond the detector's reach from
-        there: the end of a lane at an obstacle) lets the body creep on, counted in `unswept_steps`."""
+        """The body onto ground the detector has passed over only (profile.swing_rad > 0, a sweep mission).
+        Driving forward, the speed is held to what stops the body within the ground known ahead; with none
+        known ahead, the robot stops and swings h over it: turning on the spot (the body moves nowhere) to
+        swing_rad each side it is needed on, and back. A place swung from already (the rest is beyond the
+        detector's reach from there: the end of a lane at an obstacle) lets the body creep on, counted in
+        `unswept_steps`."""
         p = self.profile
-        if p.swing_rad <= 0.0 or u <= 0.0:
+        if not self.swept_ground_only or u <= 0.0:
             return u, w
         look = u * p.stopping_time_s + 2 * GROUND_STEP_M
         free, lateral = self._free_ahead(look, 0.0)
@@ -2105,7 +2109,7 @@ class AgentCore:
         p = self.profile
         tr = leg.track
         if (leg.kind not in ("lane", "transit") or leg.own_look or tr is None or self.swing
-                or self.backoff is not None or p.swing_rad <= 0.0):
+                or self.backoff is not None or not self.swept_ground_only):
             return None
         (x0, y0), (x1, y1) = tr.points[0], tr.points[-1]
         length = math.hypot(x1 - x0, y1 - y0)

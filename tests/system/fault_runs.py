@@ -32,7 +32,11 @@ from tests.system.netns_harness import NETNS, FieldMission, Topology, sh
 PLACEMENT = {"r1": "rob1", "r2": "rob2"}
 # 0.7 x 0.5 m: in the 0.6 x 0.4 m field of the first runs a detected mine's keep-out (0.23 m across for the body
 # centre) all but closed the 0.26 m band the centre may use, and half the seeds boxed a robot in for good
-# whatever the network did (in-process, no fault: seeds 7 and 8 ended at 0.22 and 0.58 coverage)
+# whatever the network did (in-process, no fault: seeds 7 and 8 ended at 0.22 and 0.58 coverage). Straight
+# lanes (`thesis-robot-straight`): the runs are about the links and the processes, and 20 of them weaving (the
+# default profile) took 715 s of the test against 429 s; in-process, no fault, the weave on this field took
+# 163-328 s of mission on seeds 0-5 but 1269 s on seed 3 (six keep-outs, four of them false alarms, boxed r2
+# in a pocket over and over), past the runs' 150 s wall-clock deadline
 SCENARIO = """
 name = "field-sweep"
 [field]
@@ -47,9 +51,11 @@ y = 0.2
 [[robots]]
 id = "r1"
 start = [0.08, 0.08, 0.0]
+profile = "thesis-robot-straight"
 [[robots]]
 id = "r2"
 start = [0.08, 0.42, 0.0]
+profile = "thesis-robot-straight"
 [mission]
 kind = "sweep"
 planner = "astar"

@@ -348,6 +348,7 @@ radius = %f
 [[robots]]
 id = "r1"
 start = [0.15, 0.45, 0.0]
+profile = "thesis-robot-straight"
 [mission]
 kind = "sweep"
 """
@@ -360,7 +361,9 @@ def test_a_transit_past_an_unknown_obstacle_seen_at_its_rim_keeps_off_its_unseen
     0.45 m, the replanned way passes it, and four cones leave blind sectors between them (the side cone sees
     it only abeam). Planned round the rim alone, the body met the obstacle's rest in a blind sector on both
     seeds of each of these scenes (trial fields 6, 9 and 10 so, one collision each). With the profile's
-    `transit_caution` it must not touch it, and still sweep its lane."""
+    `transit_caution` it must not touch it, and still sweep its lane. (The straight lanes' robot, whose
+    transit the scenes were made for: the default's weave creeps past at 2.5 cm/s, and in the first scene did
+    not touch the obstacle without the setting either.)"""
     sc = scenario(BESIDE_LANE % (oy, radius))  # the setting is on by default
     plain = _caution(sc, False)
     task = Task(task_id="t", robot="r1", kind="sweep", lanes=((lane_x, lane_y, lane_x + 0.25, lane_y),))
@@ -485,6 +488,13 @@ kind = "sweep"
 """
 
 
+# the straight lanes' robot (the default profile weaves: shared/profiles/thesis-robot-straight.toml); the
+# next two tests are about its pass again and its lane speed (weaving, a mine found is turned over again on the
+# spot, its body creeps at 2.5 cm/s: the 50 seeded mine fields below and the weave's own tests hold for it)
+ONE_MINE_STRAIGHT = ONE_MINE.replace('start = [0.1, 0.2, 0.0]\n',
+                                     'start = [0.1, 0.2, 0.0]\nprofile = "thesis-robot-straight"\n')
+
+
 def test_a_mine_found_on_a_lane_is_passed_over_again_no_nearer_than_the_first_stop():
     """The robot backs off a mine it has just found and passes over it again the same way, up to where its body
     stopped the first time less a margin: the second detection is a second look for the fleet, and the body
@@ -493,7 +503,7 @@ def test_a_mine_found_on_a_lane_is_passed_over_again_no_nearer_than_the_first_st
     for seed in range(20):
         rng = np.random.default_rng(seed)
         mine = (0.5 + rng.uniform(-0.02, 0.02), 0.2 + rng.uniform(-0.02, 0.02))
-        sc = scenario(ONE_MINE % mine)
+        sc = scenario(ONE_MINE_STRAIGHT % mine)
         task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.25, 0.2, 0.75, 0.2),))
         run = drive(sc, [task], seed=seed, max_ticks=500, record=True)
         near = [(t, d) for t, d in run.detections["r1"] if d.kind == "metal"
@@ -525,7 +535,7 @@ def test_a_lane_past_a_known_mine_is_swept_as_a_lane_up_to_the_keep_out_and_beyo
     lane. (The detour used to start at the lane's start: the free part before the mine was driven as a transit,
     at the side-lead speed and off the lane's line, and left strips unswept beside the neighbouring lanes.)"""
     mine = (0.5, 0.24)
-    sc = scenario(ONE_MINE % mine)
+    sc = scenario(ONE_MINE_STRAIGHT % mine)
     task = Task(task_id="sweep", robot="r1", kind="sweep", lanes=((0.15, 0.2, 0.8, 0.2),))
     kinds: list[tuple[float, str, float]] = []
 
@@ -1211,7 +1221,8 @@ def test_a_robot_in_a_pocket_goes_back_the_way_it_came_to_ground_its_goal_is_rea
 SIDE_MINE = ONE_MINE.replace('start = [0.1, 0.2, 0.0]\n', 'start = [0.1, 0.2, 0.0]\nprofile = "%s"\n')  # and a profile
 
 
-@pytest.mark.parametrize("profile", ["thesis-robot", "thesis-robot-swing", "thesis-robot-weave"])
+@pytest.mark.parametrize("profile", ["thesis-robot-straight", "thesis-robot-swing", "thesis-robot-weave",
+                                     "thesis-robot"])
 def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(profile):
     """A mine 4-5 cm beside a lane's track lies under the 12 cm body but outside the 5 cm footprint: the
     thesis robot driving straight runs over it undetected. Swinging (profile.swing_rad), the robot stops
@@ -1233,12 +1244,12 @@ def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(pr
         swings.append(run.agents["r1"].swings)
         weaved.append(run.agents["r1"].weave_ticks)
     print(f"\n{profile}: 10 runs, {found} found, {run_over} run over, swings per run {swings}, ticks weaved {weaved}")
-    if profile == "thesis-robot":
+    if profile == "thesis-robot-straight":
         assert run_over >= 8, "the straight lane no longer runs over a mine beside its footprint: the test's premise"
     else:
         assert run_over == 0, f"{run_over} of 10 runs drove the body over the mine beside the track"
         assert found >= 9, f"the swing found the mine beside the track in {found} of 10 runs"
-        if profile == "thesis-robot-weave":  # (a false alarm at the lane's start may leave a run nothing to weave)
+        if profile != "thesis-robot-swing":  # the default weaves (a false alarm at the lane's start may leave a run nothing to weave)
             assert sum(n > 50 for n in weaved) >= 8, f"lanes not weaved: ticks weaved {weaved}"
 
 

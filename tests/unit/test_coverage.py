@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services.coordinator.coverage import CoverageGrid
 from services.coordinator.lanes import LaneParams, LanePlanner
-from shared.kinematics import RobotProfile
+from shared.kinematics import RobotProfile, load_profile
+
+# the default profile weaves (its lanes its swing's band apart); the straight lanes the footprint's swath apart
+PROFILES = pytest.mark.parametrize("profile", [RobotProfile(), load_profile("thesis-robot-straight")],
+                                   ids=["weave", "straight"])
 
 BOUNDS = (-0.3, 0.2, 1.2, 1.1)
 CELL = 0.01
@@ -72,8 +77,8 @@ def test_coverage_gaps_and_bytes():
     assert np.array_equal(other.swept, grid.swept)
 
 
-def test_gaps_become_lanes_that_close_them():
-    profile = RobotProfile()
+@PROFILES
+def test_gaps_become_lanes_that_close_them(profile):
     params = LaneParams.from_profile(profile, 0.01)
     planner = LanePlanner((0.0, 0.0, 1.2, 0.9), CELL, [], params)
     reach = planner.reachable_mask()
@@ -85,7 +90,7 @@ def test_gaps_become_lanes_that_close_them():
     assert left == 0 and packages and packages[0].package_id == 100
     for p in packages:
         for ln in p.lanes:
-            grid.mark_segments(np.array([ln.as_tuple()]), params.detector_radius_m)
+            grid.mark_segments(np.array([ln.as_tuple()]), params.band_m)
     assert grid.coverage() == 1.0
 
 
@@ -152,10 +157,12 @@ def test_with_one_pass_done_and_gaps_are_the_swept_cells_and_no_counts_are_kept(
     assert np.array_equal(grid.gap_mask(), ~grid.swept)
 
 
-def test_two_passes_put_the_lanes_half_as_far_apart_so_every_point_lies_under_two_footprints():
-    profile = RobotProfile()
+@PROFILES
+def test_two_passes_put_the_lanes_half_as_far_apart_so_every_point_lies_under_two_footprints(profile):
     one = LaneParams.from_profile(profile, 0.005)
     two = LaneParams.from_profile(profile, 0.005, passes=2)
     assert two.spacing_m == one.spacing_m / 2
-    # any point between two neighbouring tracks is within the footprint radius of both
-    assert two.spacing_m < profile.detector_radius_m
+    # any point between two neighbouring tracks is within the band each sweeps whole (the footprint's radius
+    # on straight lanes) of both
+    assert two.spacing_m < two.band_m
+    assert two.band_m == (profile.detector_radius_m if profile.swing_rad <= 0 else profile.lane_swath_m / 2)

@@ -16,11 +16,15 @@ from services.coordinator.lanes import (
     split_lanes,
 )
 from shared.geometry import Circle, Polygon, Rect
-from shared.kinematics import RobotProfile
+from shared.kinematics import RobotProfile, load_profile
 from shared.scenario import load_scenario
 
-PROFILE = RobotProfile()
+# the straight lanes' geometry (the footprint's swath apart: the tightest); the default profile's weave lanes
+# (its swing's band apart) where the tests say so
+PROFILE = load_profile("thesis-robot-straight")
 PARAMS = LaneParams.from_profile(PROFILE, lane_overlap_m=0.01)
+WEAVE_PARAMS = LaneParams.from_profile(RobotProfile(), lane_overlap_m=0.01)
+BOTH = pytest.mark.parametrize("params", [PARAMS, WEAVE_PARAMS], ids=["straight", "weave"])
 
 
 def body_clearance(planner: LanePlanner, lane: Lane, step_m: float = 0.001) -> float:
@@ -34,16 +38,18 @@ def body_clearance(planner: LanePlanner, lane: Lane, step_m: float = 0.001) -> f
     return float(planner.clearance(ax, ay).min()) - PARAMS.body_radius_m
 
 
-def coverage_of(plan, planner) -> float:
-    fp = footprint_mask(plan.lanes, planner.bounds, planner.cell_m, PARAMS.detector_radius_m)
+def coverage_of(plan, planner, params: LaneParams = PARAMS) -> float:
+    """Share of the reachable field within the band a lane sweeps whole (the footprint; weaving, the swing's)."""
+    fp = footprint_mask(plan.lanes, planner.bounds, planner.cell_m, params.band_m)
     return float((fp & plan.reachable).sum()) / float(plan.reachable.sum())
 
 
-def test_default_scenario_lanes_cover_reachable_field_and_keep_body_clear():
+@BOTH
+def test_default_scenario_lanes_cover_reachable_field_and_keep_body_clear(params):
     sc = load_scenario(None)
-    planner = LanePlanner(sc.field.bounds, sc.field.cell, sc.known_obstacles, PARAMS)
+    planner = LanePlanner(sc.field.bounds, sc.field.cell, sc.known_obstacles, params)
     plan = planner.plan(len(sc.robots))
-    assert coverage_of(plan, planner) >= 0.99
+    assert coverage_of(plan, planner, params) >= 0.99
     assert min(body_clearance(planner, ln) for ln in plan.lanes) >= 0.0
     # the exclusion is reported and modest: the two border bands along the lanes plus slivers by obstacles
     assert 0 < plan.report["unreachable_m2"] < 0.1 * plan.report["free_m2"]
@@ -52,8 +58,9 @@ def test_default_scenario_lanes_cover_reachable_field_and_keep_body_clear():
     assert sum(len(p.lanes) for p in plan.packages) == plan.report["lanes"]
 
 
+@BOTH
 @pytest.mark.parametrize("seed", range(6))
-def test_random_fields(seed):
+def test_random_fields(seed, params):
     rng = np.random.default_rng(seed)
     w, h = rng.uniform(1.0, 2.5), rng.uniform(0.8, 2.0)
     obstacles = []
@@ -66,19 +73,20 @@ def test_random_fields(seed):
             obstacles.append(Rect(x, y, rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3), known=True))
         else:
             obstacles.append(Polygon(((x, y), (x + 0.15, y), (x + 0.05, y + 0.12)), known=True))
-    planner = LanePlanner((0.0, 0.0, w, h), 0.01, obstacles, PARAMS)
+    planner = LanePlanner((0.0, 0.0, w, h), 0.01, obstacles, params)
     plan = planner.plan(int(rng.integers(1, 8)))
     assert plan.uncoverable_cells == 0
-    assert coverage_of(plan, planner) >= 0.99
+    assert coverage_of(plan, planner, params) >= 0.99
     assert min(body_clearance(planner, ln) for ln in plan.lanes) >= 0.0
 
 
-def test_lanes_along_longer_side():
-    planner = LanePlanner((0.0, 0.0, 0.8, 1.6), 0.01, [], PARAMS)
+@BOTH
+def test_lanes_along_longer_side(params):
+    planner = LanePlanner((0.0, 0.0, 0.8, 1.6), 0.01, [], params)
     plan = planner.plan(2)
     assert planner.axis == "y"
     assert all(abs(ln.x1 - ln.x0) < 1e-9 for ln in plan.lanes)
-    assert coverage_of(plan, planner) >= 0.99
+    assert coverage_of(plan, planner, params) >= 0.99
 
 
 def test_regular_rows_spacing_and_alternation():

@@ -102,8 +102,9 @@ def test_regions_allocation_gives_each_robot_its_own_region_and_survives_a_resta
 
 
 
-def _started(tmp_path, name: str = "m.sqlite") -> Mission:
-    sc = parse_scenario(tomllib.loads(SCENARIO)).resolved()
+def _started(tmp_path, name: str = "m.sqlite", profile: str | None = None) -> Mission:
+    text = SCENARIO if profile is None else SCENARIO.replace('start = [', f'profile = "{profile}"\nstart = [')
+    sc = parse_scenario(tomllib.loads(text)).resolved()
     m = Mission(sc, Store(tmp_path / name))
     for rid in ("r1", "r2"):
         m.on_alive(rid, True)
@@ -387,8 +388,8 @@ def test_a_mine_found_cuts_the_open_packages_lanes_and_a_failed_package_is_cut_b
     held = {m.alloc.held_by("r1"), m.alloc.held_by("r2")}
     open_before = m.alloc.open_ids()
     assert open_before, "the plan has open packages left"
-    ln = _lanes_of(m, open_before)[len(_lanes_of(m, open_before)) // 2]
-    x, y = (ln.x0 + ln.x1) / 2, ln.y0  # a mine on the middle of an open lane
+    ln = max(_lanes_of(m, open_before), key=lambda ln: ln.length_m)
+    x, y = (ln.x0 + ln.x1) / 2, ln.y0  # a mine on the middle of the longest open lane
     m.on_detection(Detection(robot="r1", seq=0, stamp_s=1.0, kind="metal", x=x, y=y))
     m.tick(1.0)
     cands = [c for c in m.map.candidates if c.status == "candidate"]
@@ -515,8 +516,9 @@ def test_with_two_passes_ground_swept_once_is_gap_work_and_the_pass_counts_survi
 def test_gap_packages_side_by_side_go_to_both_robots(tmp_path):
     """A band of ground the lanes missed becomes gap packages next to each other: both robots get one (a gap
     package beside another robot's only costs more), where a plan's package beside another's is not given.
-    On trial field-3 two of four robots stood parked for 100 s beside three open gap packages."""
-    m = _started(tmp_path)
+    On trial field-3 two of four robots stood parked for 100 s beside three open gap packages. (Straight lanes:
+    the weave's lanes, 14 cm apart, put the band's two gap lanes' pieces at either end of the field.)"""
+    m = _started(tmp_path, profile="thesis-robot-straight")
     _plan_swept(m)
     m.cov.swept[:] = True
     m.cov.swept[20:40, :] = False  # a band the lanes missed, the field's whole width
