@@ -52,6 +52,11 @@ class RobotProfile:
     plan_margin_m: float = 0.02  # planners inflate obstacles by body_radius_m + this (lanes keep 0.022)
     border_margin_m: float = 0.01  # and the field border by body_radius_m + this
     safety_margin_m: float = 0.008  # the safety filter stops the body this near an obstacle (grid raster: < 1 cell)
+    safety_slack_m: float = 0.006  # and this much more at most for the odometry's drift (twice its sigma), below
+    # plan_margin_m less the margin, or planned paths stall. Weaving (the default) odometry drifts up to 1.6 cm
+    # where straight lanes drift 0.5: with 4 mm, 2 of 12 missions on the thesis arena backed or crept a body
+    # 0.8-1.2 cm out onto a known obstacle's corner; with 6 mm none of 18 did; 8 mm boxed a robot in on one
+    # (1655 s against 700-820 s). thesis-robot-straight keeps 4 mm
     keepout_radius_m: float = 0.035  # a detected mine blocks a disc this big (plus the body inflation): how far a
     # single pass can misplace it (a footprint radius across the track, more along it after a stop) + 1 cm
     confirm_margin_m: float = 0.005  # a look's half pass stops the body's front this short of the mine's nearest

@@ -86,6 +86,7 @@ WEAVE_KE = 10.0  # rad/m: the heading's offset that steers the axle back onto th
 WEAVE_STEER_MAX_RAD = 0.3
 WEAVE_LEAD_S = 0.13  # the motors' dead time and time constant: the sine's turn rate is asked this early
 WEAVE_AHEAD_M = 0.08  # a weave begins where the body's way this far ahead is not all on known ground, ends where it is
+WEAVE_CLEAR_LOOK_M = 0.02  # a weave's creep toward an obstacle within the planner's clearance is read this far ahead
 WEAVE_STALL_PERIODS = 1.5  # a weave whose body has not moved for this many periods stops, for a swing
 WAY_OUT_SLACK_M = 0.004  # a planned way out keeps the safety filter's distance and this (the raster, diagonals)
 UNSWEPT_COST = 4.0  # a planned way out's cost per metre over ground neither its detector nor its body has been on
@@ -1039,7 +1040,7 @@ class AgentCore:
         if abs(u) * t_stop < 1e-4:
             return u, w, False
         # odometry drifts: the margin grows with how far the pose is trusted (capped: beyond that, stop anyway)
-        slack = min(2.0 * o.sigma_m, 0.004)  # below the planning inflation, or planned paths would stall
+        slack = min(2.0 * o.sigma_m, self.profile.safety_slack_m)  # below the planning inflation
         need = self.profile.body_radius_m + self.profile.safety_margin_m + slack
         here = self._contact_distance(o.x, o.y)
         need_r = 2 * self.profile.body_radius_m + 0.03 + slack
@@ -2149,6 +2150,8 @@ class AgentCore:
         free = min(ahead, look)  # (what `_free_ahead(look, 0.0)` says: its scan to WEAVE_AHEAD_M begins the same)
         u = p.weave_speed_mps if free >= look else max(0.0, (free - GROUND_STEP_M) / p.stopping_time_s)
         u = min(u, p.weave_speed_mps)
+        if u > 0.0 and not self._weave_clear():
+            u = 0.0
         self._weave_still = self._weave_still + 1 if u <= 0.0 else 0
         if self._weave_still * p.control_period_s > WEAVE_STALL_PERIODS * p.weave_period_s:
             self._weave_stalled_xy = (o.x, o.y)
@@ -2158,6 +2161,27 @@ class AgentCore:
         self._weaved = True
         self.weave_ticks += 1
         return limit_wheels(u, w, p)
+
+    def _weave_clear(self) -> bool:
+        """Whether the weave's creep along the heading keeps the body the planner's clearance (body radius and
+        `plan_margin_m`) from every obstacle, or takes it no nearer. The heading swings 50 degrees off the leg's
+        line, so the body's way wanders off the line the path was planned on: on the thesis arena it took a
+        body whose odometry was 1.2 cm out onto a known obstacle's corner past the safety filter's 8 mm margin
+        (that margin is for a body on its planned path). Read on the obstacle grid's distance raster
+        WEAVE_CLEAR_LOOK_M ahead: near an obstacle the body creeps on the half of the sine that turns it away."""
+        p, o, g = self.profile, self.odom, self.grid
+        self._contact_parts(o.x, o.y, [])  # (the raster, up to date)
+
+        def clear(x: float, y: float) -> float:
+            r, c = g.cell_of(x, y)
+            return float(self._edt[r, c]) if 0 <= r < g.rows and 0 <= c < g.cols else 0.0
+
+        need = p.body_radius_m + p.plan_margin_m
+        here = clear(o.x, o.y)
+        if here >= need + WEAVE_CLEAR_LOOK_M + g.cell_m:
+            return True
+        ahead = clear(o.x + WEAVE_CLEAR_LOOK_M * math.cos(o.phi), o.y + WEAVE_CLEAR_LOOK_M * math.sin(o.phi))
+        return not (ahead < need and ahead < here)
 
     def _swing_step(self) -> float:
         """The turn on the spot of the swing under way (0 when it has ended)."""

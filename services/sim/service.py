@@ -64,6 +64,7 @@ class SimService:
         self.cond = threading.Condition()
         self.stop = threading.Event()
         self.mission_done = False
+        self._contacts_logged = 0  # contacts written to the log so far
         # one subscription for every robot's commands: one thread takes a tick's answers one after the other
         # (one per robot woke eight threads a tick, each in turn for the GIL)
         bus.subscribe(self.keys.all_robots("cmd"), Command, self._on_command)
@@ -241,6 +242,14 @@ class SimService:
             log.info("no command from %s for %.0f s: %d subscriptions declared anew", ", ".join(sorted(stuck)),
                      LATE_SILENT_S, n)
 
+    def _log_contacts(self) -> None:
+        """Every new collision and mine run over, in the simulator's log (where and with what)."""
+        contacts = self.core.contacts()
+        for c in contacts[self._contacts_logged:]:
+            log.warning("tick %d: %s %s at (%.3f, %.3f): %s", c.tick, c.robot,
+                        "ran over" if c.kind == "mine" else "collided with", c.x, c.y, c.other)
+        self._contacts_logged = len(contacts)
+
     def _run(self) -> int:
         if self.opts.lockstep:
             self._wait_start()
@@ -278,6 +287,7 @@ class SimService:
                     self.core.step()
                 next_wall += period / max(self.opts.speed, 1e-6)
                 self.stop.wait(max(0.0, next_wall - time.monotonic()))
+            self._log_contacts()
         self._publish_tick()
         return 0
 
