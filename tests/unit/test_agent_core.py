@@ -1253,6 +1253,51 @@ def test_a_mine_beside_the_footprint_is_swung_over_before_the_body_reaches_it(pr
             assert sum(n > 50 for n in weaved) >= 8, f"lanes not weaved: ticks weaved {weaved}"
 
 
+WALL_BESIDE = """
+name = "wall-beside"
+[field]
+width = 1.0
+height = 0.6
+[[obstacles]]
+x = 0.5
+y = 0.168
+width = 0.4
+height = 0.1
+known = true
+[[robots]]
+id = "r1"
+start = [0.1, 0.3, 0.0]
+[mission]
+kind = "sweep"
+"""
+
+
+def test_a_weave_beside_a_known_obstacle_keeps_the_planners_clearance(monkeypatch):
+    """A lane the lanes' clearance (body radius + 2.2 cm) beside a known wall: weaving, the heading swings 50
+    degrees off the lane and the body's way wanders off its line; the creep toward the wall within the
+    planner's clearance (body radius + plan_margin_m, 8 cm) waits for the sine's half that turns it away, so
+    the true body stays at the planner's clearance (less the raster's 2 mm); without that rule it wandered
+    to 7.6 cm, where a body 1-2 cm out by odometry (weaving, 0.4-1.6 cm in 36 m) meets the wall."""
+    from shared.geometry import Rect
+
+    wall = Rect(0.5, 0.168, 0.4, 0.1, known=True)
+    task = Task(task_id="t", robot="r1", kind="sweep", lanes=((0.2, 0.3, 0.8, 0.3),))
+
+    def nearest(seed: int) -> tuple[float, int]:
+        run = drive(scenario(WALL_BESIDE), [task], seed=seed, max_ticks=3000, record=True)
+        assert not run.collisions(), run.collisions()  # (a false alarm's keep-out may end the lane early)
+        return min(float(wall.distance(tr["r1"][0], tr["r1"][1])) for tr in run.truth), run.agents["r1"].weave_ticks
+
+    p = RobotProfile()
+    need = p.body_radius_m + p.plan_margin_m
+    got = [nearest(seed) for seed in range(4)]
+    print(f"\nnearest the wall, ticks weaved: {got}")
+    assert all(n > 200 for _, n in got), "the lane was not weaved"
+    assert min(d for d, _ in got) >= need - 0.002, got
+    monkeypatch.setattr(AgentCore, "_weave_clear", lambda self: True)
+    assert nearest(0)[0] < need - 0.002, "without the rule the weave keeps the clearance too: the test shows nothing"
+
+
 def _two_lanes_on_swept_ground(profile: str):
     """Two lanes and the transits round them with the swing or weave profile, checked on every tick: the
     cells under the body's disc were under the footprint before (or under the body, from its start), by what
