@@ -5,6 +5,8 @@ model and feeds r2's true ranges and metal to the firmware's pins; r2's agent ta
 harness's pty (`--link serial:PTY`) and sees only the firmware's telemetry. An unknown post beside r2's path
 (not on it) is seen by the firmware's left HC-SR04: the agent's obstacle report lands on the post, which holds
 only if the echo pulses the harness made from the simulator's range had the right width.
+
+And a whole sweep mission of the default profile (the weave) with its one robot on the firmware.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import threading
 import time
 from dataclasses import replace
 from pathlib import Path
+
+import pytest
 
 from services.robot_agent.serial_link import SerialLink
 from services.sim.core import SimCore
@@ -370,3 +374,79 @@ def test_sim_refuses_an_unknown_hil_robot_or_a_missing_elf(firmware_built, tmp_p
             text=True,
         )
         assert out.returncode == 2 and expect in out.stderr, (out.returncode, out.stderr[-2000:])
+
+
+SWEEP_SCENARIO = """
+# a small field swept by one robot, r1, on the real firmware: the default profile weaves
+name = "hil-sweep"
+
+[field]
+origin = [0.0, 0.0]
+width = 0.6
+height = 0.45
+cell = 0.01
+
+[[mines]]
+x = 0.33
+y = 0.22
+
+[[robots]]
+id = "r1"
+start = [0.1, 0.1, 0.0]
+
+[mission]
+kind = "sweep"
+planner = "astar"
+"""
+SWEEP_DEADLINE_S = 600.0  # wall clock: the mission took 269 s of simulated time in 162 s (in-process, on the
+# simulator's modelled firmware, the same field took 219-427 s on seeds 0-2)
+
+
+@pytest.mark.timeout(SWEEP_DEADLINE_S + 120)
+def test_weaving_sweep_with_the_robot_on_the_firmware(firmware_built, services, bus: Bus, tmp_path: Path):
+    """A whole sweep mission of the default profile (the weave: the heading swinging 50 degrees each side in a
+    1.6 s sine while the body creeps on over swept ground) with its only robot on the real firmware in simavr:
+    the mission ends with the field covered, the mine found, no collision and no mine run over, the firmware
+    having run every tick (no crash, no reset, no late answer) and swung its heading both ways."""
+    t0 = time.monotonic()
+    path = tmp_path / "hil-sweep.toml"
+    path.write_text(SWEEP_SCENARIO)
+    scn = load_scenario(path)
+    k = bus.keys
+    rec = Recorder(bus)
+    rec.record("state", k.mission_state, MissionState)
+    rec.record("truth", k.sim_truth, SimTruth)
+    rec.record("trace", k.robot("r1", "trace"), Trace)
+    rec.record("detection", k.robot("r1", "detection"), Detection)
+
+    coord = services("coordinator", "coordinator", "--scenario", str(path))
+    sim = services("sim", "sim", "--scenario", str(path), "--hil", f"r1={ELF}")
+    bus.wait_alive(k.alive("sim"), timeout_s=START_DEADLINE_S)
+    hil = _query_hil(bus, "r1", START_DEADLINE_S)
+    agent = services("agent-r1", "agent", "--robot", "r1", "--scenario", str(path),
+                     "--link", f"serial:{hil['serial3']}")
+    rec.wait(lambda: any(m.done for m in rec.got["state"]), SWEEP_DEADLINE_S,
+             f"sweep not done (sim log: {sim.logs()[-1500:]}; agent log: {agent.logs()[-1500:]})")
+    done = next(m for m in rec.got["state"] if m.done)
+    assert sim.proc.wait(timeout=15.0) == 0, sim.logs()
+    for svc in (coord, agent):
+        assert svc.proc.poll() is None, f"{svc.args[0]} died: {svc.logs()}"
+    m = re.search(r"r1 firmware final (\{.*\})", sim.logs())
+    assert m, sim.logs()
+    final = json.loads(m.group(1))
+    assert final["crashed"] is False and final["unexpected_resets"] == 0, final
+    assert final["late_answers"] == 0 and final["uart3"]["dropped"] == 0, final
+    truth = rec.got["truth"][-1]
+    prof = scn.profile(scn.robots[0])
+    w = [(t.wheel_r_radps - t.wheel_l_radps) * prof.wheel_radius_m / prof.wheel_separation_m
+         for t in rec.got["trace"]]
+    print(f"HIL sweep: {truth.tick} ticks ({truth.stamp_s:.1f} s), coverage {done.coverage:.3f}, "
+          f"{len(rec.got['detection'])} detections, collisions {truth.collisions}, run over {truth.mines_run_over}, "
+          f"turn rate measured {min(w):.2f} to {max(w):.2f} rad/s, {time.monotonic() - t0:.1f} s wall")
+    assert done.coverage >= scn.mission.coverage_target - 0.01, done
+    assert truth.collisions == 0 and truth.mines_run_over == 0, truth
+    mine = scn.mines[0]
+    assert any(d.kind == "metal" and math.hypot(d.x - mine.x, d.y - mine.y) < 0.05 for d in rec.got["detection"]), \
+        rec.got["detection"]
+    # the weave: the firmware's measured turn rate swung both ways at the sine's rate (its peak 0.87 x 3.9 rad/s)
+    assert max(w) > 2.0 and min(w) < -2.0, (max(w), min(w))
