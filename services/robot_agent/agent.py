@@ -1015,12 +1015,7 @@ class AgentCore:
         """`_contact_distance` in two: (to obstacle cells and the field's edge, to the keep-outs of `mines`,
         by default every known mine's)."""
         g = self.grid
-        if self._edt_version != g.version:
-            kept = [sh for sh in g.shapes if not _is_disc(sh, self.profile.keepout_radius_m)]
-            occ = OccupancyGrid.from_shapes(g.bounds, g.cell_m, kept, 0.0).occupied if kept else None
-            self._edt = (ndimage.distance_transform_edt(~occ) * g.cell_m if occ is not None and occ.any()
-                         else np.full(g.shape, np.inf))
-            self._edt_version = g.version
+        edt = self._obstacle_edt()
         r, c = g.cell_of(x, y)
         if not (0 <= r < g.rows and 0 <= c < g.cols):
             return 0.0, 0.0
@@ -1029,7 +1024,19 @@ class AgentCore:
         border = min(x - x0, x1 - x, y - y0, y1 - y) + self.profile.safety_margin_m - 0.005
         keep = min((math.hypot(x - mx, y - my) for mx, my in (self.mines if mines is None else mines)),
                    default=math.inf)
-        return float(min(self._edt[r, c], border)), float(keep - self.profile.keepout_radius_m)
+        return float(min(edt[r, c], border)), float(keep - self.profile.keepout_radius_m)
+
+    def _obstacle_edt(self) -> np.ndarray:
+        """Distance (m) from each cell to the nearest obstacle cell, keep-outs left out; made again when the
+        grid changes."""
+        g = self.grid
+        if self._edt_version != g.version:
+            kept = [sh for sh in g.shapes if not _is_disc(sh, self.profile.keepout_radius_m)]
+            occ = OccupancyGrid.from_shapes(g.bounds, g.cell_m, kept, 0.0).occupied if kept else None
+            self._edt = (ndimage.distance_transform_edt(~occ) * g.cell_m if occ is not None and occ.any()
+                         else np.full(g.shape, np.inf))
+            self._edt_version = g.version
+        return self._edt
 
     def _safety_filter(self, u: float, w: float) -> tuple[float, float, bool]:
         """Stop the motion that would bring the body into contact with an obstacle or a known mine's keep-out
@@ -2170,11 +2177,11 @@ class AgentCore:
         (that margin is for a body on its planned path). Read on the obstacle grid's distance raster
         WEAVE_CLEAR_LOOK_M ahead: near an obstacle the body creeps on the half of the sine that turns it away."""
         p, o, g = self.profile, self.odom, self.grid
-        self._contact_parts(o.x, o.y, [])  # (the raster, up to date)
+        edt = self._obstacle_edt()
 
         def clear(x: float, y: float) -> float:
             r, c = g.cell_of(x, y)
-            return float(self._edt[r, c]) if 0 <= r < g.rows and 0 <= c < g.cols else 0.0
+            return float(edt[r, c]) if 0 <= r < g.rows and 0 <= c < g.cols else 0.0
 
         need = p.body_radius_m + p.plan_margin_m
         here = clear(o.x, o.y)

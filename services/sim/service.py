@@ -244,6 +244,8 @@ class SimService:
 
     def _log_contacts(self) -> None:
         """Every new collision and mine run over, in the simulator's log (where and with what)."""
+        if self.core.collisions + self.core.mines_run_over == self._contacts_logged:
+            return  # (every contact counts in one of the two: no copy of the list a tick)
         contacts = self.core.contacts()
         for c in contacts[self._contacts_logged:]:
             log.warning("tick %d: %s %s at (%.3f, %.3f): %s", c.tick, c.robot,

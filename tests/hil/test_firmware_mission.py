@@ -34,6 +34,7 @@ from services.sim.hil_bridge import (
     parse_hil_option,
 )
 from shared.bus import Bus, BusError
+from shared.kinematics import uw_from_wheels
 from shared.messages import Detection, Event, MissionState, Pose, SimTruth, Status, Telemetry, Trace
 from shared.scenario import load_scenario
 from tests.conftest import REPO
@@ -441,8 +442,7 @@ def test_weaving_sweep_with_the_robot_on_the_firmware(firmware_built, services, 
     # in about 2000 ticks on the loaded CI machine (none in the two runs alone); more would be a stuck link
     assert final["late_answers"] <= max(1, truth.tick // 500), final
     prof = scn.profile(scn.robots[0])
-    w = [(t.wheel_r_radps - t.wheel_l_radps) * prof.wheel_radius_m / prof.wheel_separation_m
-         for t in rec.got["trace"]]
+    w = [uw_from_wheels(t.wheel_r_radps, t.wheel_l_radps, prof)[1] for t in rec.got["trace"]]
     print(f"HIL sweep: {truth.tick} ticks ({truth.stamp_s:.1f} s), coverage {done.coverage:.3f}, "
           f"{len(rec.got['detection'])} detections, collisions {truth.collisions}, run over {truth.mines_run_over}, "
           f"turn rate measured {min(w):.2f} to {max(w):.2f} rad/s, late answers {final['late_answers']}, "
